@@ -5,7 +5,8 @@
 //!     + e_z k_v sum_j atan(q_j,z - dz*_ij)                        (Skein, optional)
 //! ```
 //!
-//! then saturated to `max_speed`. `A_ij = [[a,-b,0],[b,a,0],[0,0,c]]` commutes with any
+//! then saturated to `max_speed` and passed through collision avoidance
+//! ([`crate::avoid`]), which may turn it or stop it. `A_ij = [[a,-b,0],[b,a,0],[0,0,c]]` commutes with any
 //! rotation about z, so the result does not depend on the agent's (unknown) yaw.
 //!
 //! Why the vertical term: the linear part's kernel contains a vertical scaling of either
@@ -18,6 +19,8 @@
 
 use skein_config::{AgentGains, NeighborGain};
 use skein_protocol::Measurement;
+
+use crate::avoid::{avoid, AvoidOptions};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LawOptions {
@@ -32,12 +35,22 @@ pub struct Controller {
     /// Neighbour gains sorted by neighbour id (binary search, no allocation per step).
     gains: Vec<NeighborGain>,
     opts: LawOptions,
+    avoidance: AvoidOptions,
+    /// This agent's id and the swarm size: any other id below it is a vehicle the sensor
+    /// may report (for avoidance only) even if it is not a neighbour in the graph.
+    me: u32,
+    swarm_size: u32,
 }
 
 /// Result of one control step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Command {
+    /// The command to send: the law's output after saturation and avoidance.
     pub vel: [f64; 3],
+    /// The law's output after saturation, before avoidance.
+    pub law: [f64; 3],
+    /// [`skein_protocol::cmd_flags`] set by avoidance (AVOIDING, BLOCKED).
+    pub flags: u8,
     /// Neighbours that were measured and used.
     pub used: usize,
     /// Whether the speed limit cut the command.
@@ -45,14 +58,46 @@ pub struct Command {
 }
 
 impl Controller {
+    /// A controller without collision avoidance that knows only its graph neighbours.
     pub fn new(row: &AgentGains, opts: LawOptions) -> Controller {
         let mut gains = row.neighbors.clone();
         gains.sort_by_key(|g| g.id);
-        Controller { gains, opts }
+        let swarm_size = gains.iter().map(|g| g.id + 1).max().unwrap_or(0).max(row.id + 1);
+        Controller {
+            gains,
+            opts,
+            avoidance: AvoidOptions {
+                enabled: false,
+                ..AvoidOptions::paper()
+            },
+            me: row.id,
+            swarm_size,
+        }
+    }
+
+    /// Turn collision avoidance on (or off) with these options.
+    pub fn with_avoidance(mut self, avoidance: AvoidOptions) -> Controller {
+        self.avoidance = avoidance;
+        self
+    }
+
+    /// The number of vehicles in the swarm (ids `0..n`), from the gains file.
+    pub fn with_swarm_size(mut self, n: u32) -> Controller {
+        self.swarm_size = self.swarm_size.max(n);
+        self
+    }
+
+    pub fn avoidance(&self) -> &AvoidOptions {
+        &self.avoidance
     }
 
     pub fn is_neighbor(&self, id: u32) -> bool {
         self.gain(id).is_some()
+    }
+
+    /// Whether the sensor may report vehicle `id`: another vehicle of this swarm.
+    pub fn is_vehicle(&self, id: u32) -> bool {
+        id < self.swarm_size && id != self.me
     }
 
     pub fn neighbor_count(&self) -> usize {
@@ -66,9 +111,10 @@ impl Controller {
             .map(|i| &self.gains[i])
     }
 
-    /// One step of the law. Neighbours not in `measurements` (out of sensing range, lost
-    /// this step) simply contribute nothing; ids that are not neighbours are ignored here
-    /// and rejected earlier by [`crate::intake`].
+    /// One step of the law, then avoidance. Neighbours not in `measurements` (out of
+    /// sensing range, lost this step) simply contribute nothing to the law; vehicles that
+    /// are not graph neighbours take part in avoidance only. Ids that are not vehicles of
+    /// the swarm are rejected earlier by [`crate::intake`].
     pub fn step(&self, measurements: &[Measurement]) -> Command {
         let o = &self.opts;
         let mut u = [0.0f64; 3];
@@ -91,8 +137,15 @@ impl Controller {
             }
             used += 1;
         }
-        let (vel, saturated) = saturate(u, o.max_speed);
-        Command { vel, used, saturated }
+        let (law, saturated) = saturate(u, o.max_speed);
+        let a = avoid(law, measurements, &self.avoidance);
+        Command {
+            vel: a.vel,
+            law,
+            flags: a.flags,
+            used,
+            saturated,
+        }
     }
 }
 

@@ -88,11 +88,13 @@ impl Intake {
                 reason: format!("measurement addressed to agent {}, not {}", s.agent, self.agent),
             });
         }
-        if let Some(m) = s.neighbors.iter().find(|m| !controller.is_neighbor(m.id)) {
+        // Graph neighbours feed the law; other vehicles of the swarm may be reported for
+        // collision avoidance. Anything else is not a vehicle we know.
+        if let Some(m) = s.neighbors.iter().find(|m| !controller.is_vehicle(m.id)) {
             self.counters.dropped_invalid += 1;
             return Err(Dropped {
                 kind: "invalid",
-                reason: format!("agent {} is not a neighbour in the gains", m.id),
+                reason: format!("{} is not a vehicle of this swarm (not in the gains file)", m.id),
             });
         }
         let resync = self
@@ -171,7 +173,7 @@ mod tests {
         let t0 = Instant::now();
         assert!(intake.accept(&msg(1, 5, &[0, 2]), t0, &c).is_ok());
         assert_eq!(
-            intake.accept(&[0x01, 0xff], t0, &c).unwrap_err().kind,
+            intake.accept(&[0x02, 0xff], t0, &c).unwrap_err().kind,
             "malformed"
         );
         assert_eq!(

@@ -6,10 +6,16 @@
 //!
 //! - [`control`]: the control law (paper's law (2) plus Skein's vertical-offset term),
 //!   pure and allocation-free.
+//! - [`avoid`]: collision avoidance from the agent's own measurements (the paper's
+//!   rotate-the-command scheme, exact, grid and sphere variants), pure and
+//!   allocation-free.
+//! - [`gridlock`]: noticing that this agent has been stopped by avoidance for long.
 //! - [`intake`]: what a measurement must pass before the law sees it (decoding,
 //!   addressing, sequence numbers), with drop counters.
 //! - [`node`]: the Zenoh process around them.
 
+pub mod avoid;
 pub mod control;
+pub mod gridlock;
 pub mod intake;
 pub mod node;

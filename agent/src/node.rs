@@ -9,6 +9,7 @@ use skein_protocol::{cmd_flags, encode, AgentStatus, CmdVel, Keys};
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::control::Controller;
+use crate::gridlock::BlockedWatch;
 use crate::intake::{Accepted, Intake};
 
 pub struct AgentNode {
@@ -16,6 +17,8 @@ pub struct AgentNode {
     pub controller: Controller,
     /// Measurements older than this make the agent command zero velocity.
     pub stale_after: Duration,
+    /// Report this agent as gridlocked after avoidance held it still this long (s).
+    pub gridlock_after_s: f64,
     pub bus: skein_bus::BusArgs,
 }
 
@@ -53,11 +56,13 @@ impl AgentNode {
         tracing::info!(
             agent = self.id,
             neighbors = self.controller.neighbor_count(),
+            avoidance = ?self.controller.avoidance(),
             key = %keys.sensing(self.id),
             "agent up"
         );
 
         let mut intake = Intake::new(self.id);
+        let mut watch = BlockedWatch::new(self.gridlock_after_s);
         let mut watchdog = tokio::time::interval(self.stale_after / 2);
         watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut last_status = Instant::now();
@@ -74,7 +79,24 @@ impl AgentNode {
                     match intake.accept(&bytes, Instant::now(), &self.controller) {
                         Ok(Accepted::New(s)) => {
                             let cmd = self.controller.step(&s.neighbors);
-                            let msg = CmdVel { agent: self.id, seq: s.seq, stamp_ns: s.stamp_ns, vel: cmd.vel, flags: 0 };
+                            if cmd.flags & cmd_flags::AVOIDING != 0 {
+                                intake.counters.avoiding += 1;
+                            }
+                            if cmd.flags & cmd_flags::BLOCKED != 0 {
+                                intake.counters.blocked += 1;
+                            }
+                            let law_speed = cmd.law[0].hypot(cmd.law[1]).hypot(cmd.law[2]);
+                            if watch.update(s.stamp_ns, cmd.flags, law_speed) {
+                                tracing::warn!(
+                                    agent = self.id,
+                                    t = s.stamp_ns as f64 * 1e-9,
+                                    "gridlock: avoidance stopped this agent in most of the last {:.1} s while its law asks it to move",
+                                    self.gridlock_after_s
+                                );
+                            }
+                            intake.counters.blocked_for_s = watch.blocked_for_s(s.stamp_ns);
+                            intake.counters.gridlocked = watch.gridlocked();
+                            let msg = CmdVel { agent: self.id, seq: s.seq, stamp_ns: s.stamp_ns, vel: cmd.vel, flags: cmd.flags };
                             skein_protocol::codec::encode_into(&msg, &mut buf);
                             if let Err(e) = publisher.put(buf.as_slice()).await {
                                 tracing::warn!("publish command: {e}");

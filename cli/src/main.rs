@@ -2,6 +2,7 @@
 //! job: `design` to skein-designer, `run` and `demo` to skein-deploy (which starts the
 //! router, the world from skein-sim and one skein-agent process per vehicle).
 
+mod campaign;
 mod design;
 mod run;
 
@@ -29,6 +30,9 @@ enum Command {
     Run(run::RunArgs),
     /// Run one scenario from many seeds and report convergence, collisions and separations.
     Sweep(run::SweepArgs),
+    /// Fly many seeded random missions (6-16 agents, random formations and sparse graphs,
+    /// random starts, noise) and report collisions, convergence and gridlock.
+    Campaign(campaign::CampaignArgs),
     /// Fly the paper's experiment in real time: 5 vehicles, square pyramid, take off, form, land.
     Demo {
         /// Run directory (default: runs/demo-<unix time>).
@@ -44,6 +48,7 @@ fn main() -> ExitCode {
         Command::Design(a) => design::main(a),
         Command::Run(a) => run::main(a),
         Command::Sweep(a) => run::sweep(a),
+        Command::Campaign(a) => campaign::main(a),
         Command::Demo { out } => run::demo(out),
     };
     match result {

@@ -32,14 +32,32 @@ impl ConfigError {
         let field = if path.is_empty() || path == "." {
             None
         } else {
-            Some(path)
+            Some(printable(&path))
         };
         ConfigError {
             file: file.to_path_buf(),
             field,
-            message: msg,
+            message: printable(&msg),
         }
     }
+}
+
+/// Field names and messages can quote the user's text (a key spelled with a newline, for
+/// example: found by the parse_gains fuzz target); escape control characters so an error
+/// stays on one line.
+fn printable(s: &str) -> String {
+    if !s.chars().any(char::is_control) {
+        return s.to_owned();
+    }
+    s.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
 }
 
 /// Collapse a multi-line parser message into one line.
@@ -97,5 +115,18 @@ pub(crate) fn finite(file: &Path, field: &str, v: f64) -> Result<f64, ConfigErro
             Some(field),
             format!("must be a finite number, got {v}"),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn errors_quoting_user_text_stay_on_one_line() {
+        // From the parse_gains fuzz target: an unknown key spelled with a newline.
+        let text = "{\"version\": 1, \"formatio\\n\": 2}";
+        let e = crate::GainsFile::parse(std::path::Path::new("g.json"), text).unwrap_err();
+        let shown = e.to_string();
+        assert!(!shown.contains('\n'), "{shown}");
+        assert!(shown.contains("formatio\\n"), "{shown}");
     }
 }

@@ -14,9 +14,19 @@
 //! [sensing]
 //! noise_std = 0.0                # metres, per axis
 //! yaw = "random"                 # or degrees, the same for every agent
-//! [avoidance]
-//! radius = 0.45
-//! activation = 0.55
+//! [avoidance]                  # in each agent, from its own measurements (docs/SAFETY.md)
+//! enabled = true
+//! mode = "cylinder"              # exact boundary direction; "grid" (authors' 50 headings); "sphere" (3D)
+//! radius = 0.45                  # keep-out distance between centres (horizontal for cylinders)
+//! height = 1.0                   # full height of a neighbour's safety cylinder
+//! activation = 0.55              # neighbours farther than this are ignored
+//! headings = 50                  # grid mode only
+//! gridlock_after_s = 5.0         # held still this long = gridlock (reported, not resolved)
+//! [[faults]]                     # scripted faults, mission time (see docs/SAFETY.md)
+//! kind = "kill_agent"            # also: restart_router, stall_sensing, drop_sensing,
+//! agent = 2                      #       delay_sensing, operator
+//! at_s = 20.0
+//! restart_after_s = 10.0
 //! [clock]
 //! mode = "lockstep"              # or "realtime"
 //! rate_hz = 50.0
@@ -49,6 +59,8 @@ pub struct Scenario {
     pub agent: AgentOptions,
     /// Formation error below which a run counts as converged (default 0.01 = 1%).
     pub converged_threshold: f64,
+    /// Scripted faults, in the order written.
+    pub faults: Vec<Fault>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -91,8 +103,135 @@ pub struct Sensing {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Avoidance {
+    pub enabled: bool,
+    pub mode: AvoidanceMode,
     pub radius: f64,
+    pub height: f64,
     pub activation: f64,
+    pub headings: u32,
+    pub gridlock_after_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AvoidanceMode {
+    /// Vertical cylinders, exact nearest clear heading (rotation about z).
+    Cylinder,
+    /// Vertical cylinders, the authors' grid of `headings` candidate headings.
+    Grid,
+    /// Spheres, exact nearest clear direction in 3D.
+    Sphere,
+}
+
+impl AvoidanceMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            AvoidanceMode::Cylinder => "cylinder",
+            AvoidanceMode::Grid => "grid",
+            AvoidanceMode::Sphere => "sphere",
+        }
+    }
+}
+
+/// A scripted fault. Times are mission (simulated) seconds from the start of the world.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Fault {
+    /// Kill agent `agent`'s process (SIGKILL); start it again `restart_after_s` later.
+    KillAgent {
+        agent: u32,
+        at_s: f64,
+        restart_after_s: Option<f64>,
+    },
+    /// Stop the Zenoh router for `down_s` wall-clock seconds, then start it again.
+    RestartRouter { at_s: f64, down_s: f64 },
+    /// The sensing service publishes nothing for `duration_s`.
+    StallSensing { at_s: f64, duration_s: f64 },
+    /// Each measurement is dropped with `probability` (seeded), for `agents` (all if empty),
+    /// from `at_s` for `duration_s` (to the end if absent).
+    DropSensing {
+        probability: f64,
+        agents: Vec<u32>,
+        at_s: f64,
+        duration_s: Option<f64>,
+    },
+    /// Measurements reach agents `latency_s` late (whole steps), from `at_s`.
+    DelaySensing {
+        latency_s: f64,
+        at_s: f64,
+        duration_s: Option<f64>,
+    },
+    /// The operator's land or emergency stop, at `at_s`.
+    Operator { action: OperatorFault, at_s: f64 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OperatorFault {
+    Land,
+    EmergencyStop,
+}
+
+impl Fault {
+    pub fn at_s(&self) -> f64 {
+        match self {
+            Fault::KillAgent { at_s, .. }
+            | Fault::RestartRouter { at_s, .. }
+            | Fault::StallSensing { at_s, .. }
+            | Fault::DropSensing { at_s, .. }
+            | Fault::DelaySensing { at_s, .. }
+            | Fault::Operator { at_s, .. } => *at_s,
+        }
+    }
+
+    /// Carried out by the launcher (processes, router, the operator's messages) rather
+    /// than inside the world.
+    pub fn is_process_fault(&self) -> bool {
+        matches!(
+            self,
+            Fault::KillAgent { .. } | Fault::RestartRouter { .. } | Fault::Operator { .. }
+        )
+    }
+
+    /// One line, for logs and the summary.
+    pub fn describe(&self) -> String {
+        match self {
+            Fault::KillAgent {
+                agent,
+                at_s,
+                restart_after_s,
+            } => match restart_after_s {
+                Some(r) => format!("kill_agent {agent} at {at_s} s, restart after {r} s"),
+                None => format!("kill_agent {agent} at {at_s} s"),
+            },
+            Fault::RestartRouter { at_s, down_s } => format!("restart_router at {at_s} s, down {down_s} s"),
+            Fault::StallSensing { at_s, duration_s } => {
+                format!("stall_sensing at {at_s} s for {duration_s} s")
+            }
+            Fault::DropSensing {
+                probability,
+                agents,
+                at_s,
+                duration_s,
+            } => format!(
+                "drop_sensing p={probability} agents={} from {at_s} s{}",
+                if agents.is_empty() {
+                    "all".to_owned()
+                } else {
+                    format!("{agents:?}")
+                },
+                duration_s.map_or(String::new(), |d| format!(" for {d} s"))
+            ),
+            Fault::DelaySensing {
+                latency_s,
+                at_s,
+                duration_s,
+            } => format!(
+                "delay_sensing {latency_s} s from {at_s} s{}",
+                duration_s.map_or(String::new(), |d| format!(" for {d} s"))
+            ),
+            Fault::Operator { action, at_s } => format!("operator {action:?} at {at_s} s"),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -157,6 +296,31 @@ struct Raw {
     agent: RawAgent,
     #[serde(default = "d_threshold")]
     converged_threshold: f64,
+    #[serde(default)]
+    faults: Vec<RawFault>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFault {
+    kind: String,
+    #[serde(default)]
+    agent: Option<u32>,
+    #[serde(default)]
+    agents: Vec<u32>,
+    at_s: f64,
+    #[serde(default)]
+    restart_after_s: Option<f64>,
+    #[serde(default)]
+    down_s: Option<f64>,
+    #[serde(default)]
+    duration_s: Option<f64>,
+    #[serde(default)]
+    probability: Option<f64>,
+    #[serde(default)]
+    latency_s: Option<f64>,
+    #[serde(default)]
+    action: Option<OperatorFault>,
 }
 
 #[derive(Deserialize)]
@@ -214,17 +378,32 @@ impl Default for RawSensing {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawAvoidance {
+    #[serde(default = "d_true")]
+    enabled: bool,
+    #[serde(default = "d_av_mode")]
+    mode: AvoidanceMode,
     #[serde(default = "d_av_radius")]
     radius: f64,
+    #[serde(default = "d_av_height")]
+    height: f64,
     #[serde(default = "d_av_activation")]
     activation: f64,
+    #[serde(default = "d_av_headings")]
+    headings: u32,
+    #[serde(default = "d_gridlock")]
+    gridlock_after_s: f64,
 }
 
 impl Default for RawAvoidance {
     fn default() -> Self {
         RawAvoidance {
+            enabled: true,
+            mode: d_av_mode(),
             radius: d_av_radius(),
+            height: d_av_height(),
             activation: d_av_activation(),
+            headings: d_av_headings(),
+            gridlock_after_s: d_gridlock(),
         }
     }
 }
@@ -313,6 +492,18 @@ fn d_av_radius() -> f64 {
 fn d_av_activation() -> f64 {
     0.55
 }
+fn d_av_mode() -> AvoidanceMode {
+    AvoidanceMode::Cylinder
+}
+fn d_av_height() -> f64 {
+    1.0
+}
+fn d_av_headings() -> u32 {
+    50
+}
+fn d_gridlock() -> f64 {
+    5.0
+}
 fn d_mode() -> ClockMode {
     ClockMode::Lockstep
 }
@@ -342,7 +533,13 @@ impl Scenario {
     /// Read a scenario and the formation it names, and check them against each other.
     pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
         let text = read(path)?;
-        let raw: Raw = parse_toml(path, &text)?;
+        Scenario::parse(path, &text)
+    }
+
+    /// Parse scenario `text` as if read from `path` (the formation it names is read from
+    /// disk, relative to `path`).
+    pub fn parse(path: &Path, text: &str) -> Result<Scenario, ConfigError> {
+        let raw: Raw = parse_toml(path, text)?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let formation_path = dir.join(&raw.formation);
         let formation = Formation::load(&formation_path)?;
@@ -450,9 +647,35 @@ impl Scenario {
             ));
         }
         let avoidance = Avoidance {
+            enabled: raw.avoidance.enabled,
+            mode: raw.avoidance.mode,
             radius: pos("avoidance.radius", raw.avoidance.radius)?,
+            height: pos("avoidance.height", raw.avoidance.height)?,
             activation: pos("avoidance.activation", raw.avoidance.activation)?,
+            headings: raw.avoidance.headings,
+            gridlock_after_s: pos("avoidance.gridlock_after_s", raw.avoidance.gridlock_after_s)?,
         };
+        if avoidance.activation < avoidance.radius {
+            return Err(ConfigError::new(
+                path,
+                Some("avoidance.activation"),
+                format!(
+                    "must be at least avoidance.radius ({}), got {}",
+                    avoidance.radius, avoidance.activation
+                ),
+            ));
+        }
+        if avoidance.headings == 0 || avoidance.headings > 100_000 {
+            return Err(ConfigError::new(
+                path,
+                Some("avoidance.headings"),
+                "must be between 1 and 100000",
+            ));
+        }
+        let mut faults = Vec::with_capacity(raw.faults.len());
+        for (k, f) in raw.faults.into_iter().enumerate() {
+            faults.push(fault(path, k, f, n)?);
+        }
         let hold = match raw.mission.hold_converged_s {
             Some(h) => Some(nonneg("mission.hold_converged_s", h)?),
             None => None,
@@ -494,8 +717,135 @@ impl Scenario {
                 stale_after_s: pos("agent.stale_after_s", raw.agent.stale_after_s)?,
             },
             converged_threshold: threshold,
+            faults,
         })
     }
+}
+
+/// Check one `[[faults]]` entry: the fields its kind needs, and nothing else.
+fn fault(path: &Path, k: usize, f: RawFault, n: usize) -> Result<Fault, ConfigError> {
+    let field = |name: &str| format!("faults[{k}].{name}");
+    let err = |name: &str, msg: String| ConfigError::new(path, Some(&field(name)), msg);
+    let nonneg = |name: &str, v: f64| -> Result<f64, ConfigError> {
+        let v = finite(path, &field(name), v)?;
+        if v < 0.0 {
+            return Err(err(name, format!("must be >= 0, got {v}")));
+        }
+        Ok(v)
+    };
+    let positive = |name: &str, v: f64| -> Result<f64, ConfigError> {
+        let v = finite(path, &field(name), v)?;
+        if v <= 0.0 {
+            return Err(err(name, format!("must be positive, got {v}")));
+        }
+        Ok(v)
+    };
+    let required = |name: &str, v: Option<f64>| -> Result<f64, ConfigError> {
+        v.ok_or_else(|| err(name, format!("is required for kind \"{}\"", f.kind)))
+    };
+    // Fields a kind does not use are an error, never silently ignored.
+    let only = |allowed: &[&str]| -> Result<(), ConfigError> {
+        let given = [
+            ("agent", f.agent.is_some()),
+            ("agents", !f.agents.is_empty()),
+            ("restart_after_s", f.restart_after_s.is_some()),
+            ("down_s", f.down_s.is_some()),
+            ("duration_s", f.duration_s.is_some()),
+            ("probability", f.probability.is_some()),
+            ("latency_s", f.latency_s.is_some()),
+            ("action", f.action.is_some()),
+        ];
+        for (name, present) in given {
+            if present && !allowed.contains(&name) {
+                return Err(err(name, format!("is not used by kind \"{}\"", f.kind)));
+            }
+        }
+        Ok(())
+    };
+    let agent_ok = |name: &str, a: u32| -> Result<u32, ConfigError> {
+        if (a as usize) < n {
+            Ok(a)
+        } else {
+            Err(err(
+                name,
+                format!("agent {a} is not in the formation (ids 0..{n})"),
+            ))
+        }
+    };
+    let at_s = nonneg("at_s", f.at_s)?;
+    let opt_duration = |v: Option<f64>| -> Result<Option<f64>, ConfigError> {
+        v.map(|d| positive("duration_s", d)).transpose()
+    };
+    Ok(match f.kind.as_str() {
+        "kill_agent" => {
+            only(&["agent", "restart_after_s"])?;
+            let agent = f.agent.ok_or_else(|| err("agent", "is required for kind \"kill_agent\"".into()))?;
+            Fault::KillAgent {
+                agent: agent_ok("agent", agent)?,
+                at_s,
+                restart_after_s: f.restart_after_s.map(|r| positive("restart_after_s", r)).transpose()?,
+            }
+        }
+        "restart_router" => {
+            only(&["down_s"])?;
+            Fault::RestartRouter {
+                at_s,
+                down_s: positive("down_s", f.down_s.unwrap_or(2.0))?,
+            }
+        }
+        "stall_sensing" => {
+            only(&["duration_s"])?;
+            Fault::StallSensing {
+                at_s,
+                duration_s: positive("duration_s", required("duration_s", f.duration_s)?)?,
+            }
+        }
+        "drop_sensing" => {
+            only(&["probability", "agents", "duration_s"])?;
+            let p = finite(path, &field("probability"), required("probability", f.probability)?)?;
+            if !(0.0..=1.0).contains(&p) {
+                return Err(err("probability", format!("must be within [0, 1], got {p}")));
+            }
+            for a in &f.agents {
+                agent_ok("agents", *a)?;
+            }
+            Fault::DropSensing {
+                probability: p,
+                agents: f.agents.clone(),
+                at_s,
+                duration_s: opt_duration(f.duration_s)?,
+            }
+        }
+        "delay_sensing" => {
+            only(&["latency_s", "duration_s"])?;
+            let l = positive("latency_s", required("latency_s", f.latency_s)?)?;
+            if l > 10.0 {
+                return Err(err("latency_s", format!("must be at most 10 s, got {l}")));
+            }
+            Fault::DelaySensing {
+                latency_s: l,
+                at_s,
+                duration_s: opt_duration(f.duration_s)?,
+            }
+        }
+        "operator" => {
+            only(&["action"])?;
+            Fault::Operator {
+                action: f
+                    .action
+                    .ok_or_else(|| err("action", "is required (\"land\" or \"emergency_stop\")".into()))?,
+                at_s,
+            }
+        }
+        other => {
+            return Err(err(
+                "kind",
+                format!(
+                    "unknown fault kind \"{other}\" (kill_agent, restart_router, stall_sensing, drop_sensing, delay_sensing, operator)"
+                ),
+            ))
+        }
+    })
 }
 
 #[cfg(test)]
@@ -509,7 +859,9 @@ mod tests {
     }
 
     fn setup(scenario: &str) -> Result<Scenario, ConfigError> {
-        let dir = std::env::temp_dir().join(format!("skein-scn-{}-{}", std::process::id(), scenario.len()));
+        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("skein-scn-{}-{k}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         write(
             &dir,
@@ -530,6 +882,44 @@ mod tests {
         assert_eq!(s.sensing.yaw, Yaw::Random);
         assert!(s.agent.vertical_term);
         assert_eq!(s.converged_threshold, 0.01);
+        assert!(s.avoidance.enabled);
+        assert_eq!(s.avoidance.mode, AvoidanceMode::Cylinder);
+        assert_eq!(
+            (s.avoidance.radius, s.avoidance.activation, s.avoidance.height),
+            (0.45, 0.55, 1.0)
+        );
+        assert!(s.faults.is_empty());
+    }
+
+    #[test]
+    fn faults_parse() {
+        let text = format!(
+            "{BASE}[[faults]]\nkind='kill_agent'\nagent=2\nat_s=20.0\nrestart_after_s=10.0\n\
+             [[faults]]\nkind='drop_sensing'\nprobability=0.2\nat_s=0\n\
+             [[faults]]\nkind='operator'\naction='emergency_stop'\nat_s=5\n"
+        );
+        let s = setup(&text).unwrap();
+        assert_eq!(
+            s.faults,
+            vec![
+                Fault::KillAgent {
+                    agent: 2,
+                    at_s: 20.0,
+                    restart_after_s: Some(10.0)
+                },
+                Fault::DropSensing {
+                    probability: 0.2,
+                    agents: vec![],
+                    at_s: 0.0,
+                    duration_s: None
+                },
+                Fault::Operator {
+                    action: OperatorFault::EmergencyStop,
+                    at_s: 5.0
+                },
+            ]
+        );
+        assert!(s.faults[0].is_process_fault() && !s.faults[1].is_process_fault());
     }
 
     #[test]
@@ -550,6 +940,42 @@ mod tests {
                 "vehicle.model",
             ),
             (BASE.replace("formation='f.toml'", "formation='missing.toml'"), ""),
+            (format!("{BASE}[avoidance]\nmode='wall'\n"), "avoidance.mode"),
+            (format!("{BASE}[avoidance]\nheight=inf\n"), "avoidance.height"),
+            (format!("{BASE}[avoidance]\nradius=0.6\n"), "avoidance.activation"),
+            (format!("{BASE}[avoidance]\nenabled='yes'\n"), "avoidance.enabled"),
+            (
+                format!("{BASE}[[faults]]\nkind='meteor'\nat_s=1\n"),
+                "faults[0].kind",
+            ),
+            (
+                format!("{BASE}[[faults]]\nkind='kill_agent'\nat_s=1\n"),
+                "faults[0].agent",
+            ),
+            (
+                format!("{BASE}[[faults]]\nkind='kill_agent'\nagent=9\nat_s=1\n"),
+                "faults[0].agent",
+            ),
+            (
+                format!("{BASE}[[faults]]\nkind='kill_agent'\nagent=1\nat_s=1\nprobability=0.2\n"),
+                "faults[0].probability",
+            ),
+            (
+                format!("{BASE}[[faults]]\nkind='drop_sensing'\nat_s=0\nprobability=1.5\n"),
+                "faults[0].probability",
+            ),
+            (
+                format!("{BASE}[[faults]]\nkind='stall_sensing'\nat_s=-1\nduration_s=1\n"),
+                "faults[0].at_s",
+            ),
+            (
+                format!("{BASE}[[faults]]\nkind='stall_sensing'\nat_s=1\n"),
+                "faults[0].duration_s",
+            ),
+            (
+                format!("{BASE}[[faults]]\nkind='operator'\nat_s=1\naction='dance'\n"),
+                "faults[0].action",
+            ),
         ];
         for (text, field) in cases {
             let err = setup(&text).expect_err(&text);

@@ -3,7 +3,10 @@
 //!
 //! - [`procs`]: spawning and stopping child processes (log files, no orphans).
 //! - [`mission`]: one local mission end to end.
+//! - [`faults`]: scripted process faults (kill and restart an agent, restart the router,
+//!   operator commands), carried out at the right mission time.
 
+pub mod faults;
 pub mod mission;
 pub mod procs;
 

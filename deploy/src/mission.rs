@@ -9,6 +9,7 @@ use skein_config::scenario::ClockMode;
 use skein_config::Scenario;
 use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Phase, Summary, WorldState};
 
+use crate::faults::{Action, ProcessFaults};
 use crate::procs::{binary, free_port, Proc};
 
 pub struct MissionSpec {
@@ -43,26 +44,13 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         None => free_port().context("finding a free port for the router")?,
     };
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let router = skein_bus::open_router(std::slice::from_ref(&endpoint), None).await?;
+    let mut router = skein_bus::open_router(std::slice::from_ref(&endpoint), None).await?;
     tracing::info!(%endpoint, "router up");
 
-    // Watch the world's ground truth for progress output (the launcher is an observer; it
-    // never sends anything to agents).
+    // Watch the world's ground truth for progress output and fault timing (the launcher is
+    // an observer; it never sends anything to agents).
     let latest: Arc<Mutex<Option<WorldState>>> = Arc::default();
-    let sink = latest.clone();
-    let _state_sub = router
-        .declare_subscriber(keys.world_state())
-        .callback(move |s| {
-            if let Ok(ws) = decode::<WorldState>(&s.payload().to_bytes()) {
-                *sink.lock().unwrap() = Some(ws);
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("subscribe to world state: {e}"))?;
-    let operator = router
-        .declare_publisher(keys.operator())
-        .await
-        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
+    let (mut state_sub, mut operator) = observe(&router, &keys, &latest).await?;
 
     let common = vec![
         "--connect".to_owned(),
@@ -90,6 +78,7 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     let mut world = Proc::spawn("world", &world_bin, &world_args, &[], &spec.run_dir)?;
 
     let mut agents = Vec::with_capacity(n);
+    let mut agent_args = Vec::with_capacity(n);
     for i in 0..n {
         let mut args = vec![
             "--id".to_owned(),
@@ -104,6 +93,7 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         if !spec.scenario.agent.vertical_term {
             args.push("--paper-law".into());
         }
+        args.extend(avoidance_args(&spec.scenario));
         args.extend(common.iter().cloned());
         agents.push(Proc::spawn(
             &format!("agent-{i}"),
@@ -112,7 +102,11 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
             &[],
             &spec.run_dir,
         )?);
+        agent_args.push(args);
     }
+    let mut faults = ProcessFaults::new(&spec.scenario);
+    let mut fault_tick = tokio::time::interval(Duration::from_millis(10));
+    let mut restarts = 0u32;
     tracing::info!(agents = n, "processes started");
 
     let mut early_exits: Vec<(u32, String)> = Vec::new();
@@ -128,6 +122,45 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
                 let action = if interrupts == 1 { OperatorAction::Land } else { OperatorAction::EmergencyStop };
                 eprintln!("skein: {action:?} requested (Ctrl-C again for emergency stop)");
                 let _ = operator.put(encode(&OperatorCmd { seq: interrupts, action })).await;
+            }
+            _ = fault_tick.tick(), if !faults.is_empty() => {
+                let t = latest.lock().unwrap().as_ref().map(|ws| ws.t_ns as f64 * 1e-9);
+                let Some(t) = t else { continue };
+                for action in faults.due(t) {
+                    tracing::warn!(?action, t, "fault");
+                    match action {
+                        Action::Kill(i) => {
+                            let i = i as usize;
+                            reported[i] = true;
+                            agents[i].kill().await;
+                        }
+                        Action::Restart(i) => {
+                            let i = i as usize;
+                            restarts += 1;
+                            agents[i] = Proc::spawn(
+                                &format!("agent-{i}-restart-{restarts}"),
+                                &agent_bin,
+                                &agent_args[i],
+                                &[],
+                                &spec.run_dir,
+                            )?;
+                            reported[i] = false;
+                        }
+                        Action::RestartRouter(down_s) => {
+                            drop(state_sub);
+                            drop(operator);
+                            let _ = router.close().await;
+                            tokio::time::sleep(Duration::from_secs_f64(down_s)).await;
+                            router = open_router_retrying(&endpoint).await?;
+                            (state_sub, operator) = observe(&router, &keys, &latest).await?;
+                            tracing::warn!(%endpoint, "router up again");
+                        }
+                        Action::Operator(action) => {
+                            let seq = 1000 + faults.log.len() as u64;
+                            let _ = operator.put(encode(&OperatorCmd { seq, action })).await;
+                        }
+                    }
+                }
             }
             _ = tick.tick() => {
                 for (i, a) in agents.iter_mut().enumerate() {
@@ -158,13 +191,82 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     }
     let path = spec.run_dir.join("summary.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let summary: Summary =
+    let mut summary: Summary =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    if !faults.log.is_empty() {
+        // The world wrote its own faults; add the launcher's, as they happened.
+        summary.faults.extend(faults.log.iter().cloned());
+        let json = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(&path, json + "\n").with_context(|| format!("writing {}", path.display()))?;
+    }
     Ok(MissionOutcome {
         summary,
         endpoint,
         early_exits,
     })
+}
+
+/// The launcher's own subscriptions on its router session: ground truth, and the operator.
+async fn observe(
+    router: &zenoh::Session,
+    keys: &Keys,
+    latest: &Arc<Mutex<Option<WorldState>>>,
+) -> anyhow::Result<(zenoh::pubsub::Subscriber<()>, zenoh::pubsub::Publisher<'static>)> {
+    let sink = latest.clone();
+    let sub = router
+        .declare_subscriber(keys.world_state())
+        .callback(move |s| {
+            if let Ok(ws) = decode::<WorldState>(&s.payload().to_bytes()) {
+                *sink.lock().unwrap() = Some(ws);
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("subscribe to world state: {e}"))?;
+    let operator = router
+        .declare_publisher(keys.operator())
+        .await
+        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
+    Ok((sub, operator))
+}
+
+/// Open the router again on the same endpoint (the port may take a moment to free up).
+async fn open_router_retrying(endpoint: &str) -> anyhow::Result<zenoh::Session> {
+    let mut last = None;
+    for _ in 0..50 {
+        match skein_bus::open_router(&[endpoint.to_owned()], None).await {
+            Ok(r) => return Ok(r),
+            Err(e) => last = Some(e),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    Err(anyhow!(
+        "cannot reopen the router on {endpoint}: {}",
+        last.map(|e| e.to_string()).unwrap_or_default()
+    ))
+}
+
+/// The scenario's `[avoidance]` section as `skein-agent` flags (each agent applies it to
+/// its own measurements; nothing about avoidance is shared at run time).
+pub fn avoidance_args(scenario: &Scenario) -> Vec<String> {
+    let a = &scenario.avoidance;
+    let mut args = vec![
+        "--avoid-mode".to_owned(),
+        a.mode.name().to_owned(),
+        "--avoid-radius".to_owned(),
+        a.radius.to_string(),
+        "--avoid-height".to_owned(),
+        a.height.to_string(),
+        "--avoid-activation".to_owned(),
+        a.activation.to_string(),
+        "--avoid-headings".to_owned(),
+        a.headings.to_string(),
+        "--gridlock-after-s".to_owned(),
+        a.gridlock_after_s.to_string(),
+    ];
+    if !a.enabled {
+        args.push("--no-avoidance".to_owned());
+    }
+    args
 }
 
 fn print_progress(ws: &WorldState, wall: Duration) {

@@ -112,6 +112,12 @@ impl Proc {
         }
     }
 
+    /// SIGKILL, as a crash would (no chance to clean up), and reap it.
+    pub async fn kill(&mut self) -> Option<ExitStatus> {
+        let _ = self.child.start_kill();
+        self.child.wait().await.ok()
+    }
+
     /// Last lines of the log, for error reports.
     pub fn log_tail(&self, lines: usize) -> String {
         let text = std::fs::read_to_string(&self.log).unwrap_or_default();

@@ -139,7 +139,16 @@ impl Validate for OperatorCmd {
 
 impl Validate for WorldState {
     fn validate(&self) -> Result<(), String> {
+        if self.formation_error.is_nan() || self.formation_error < 0.0 {
+            return Err(format!(
+                "formation error {} is not a distance ratio",
+                self.formation_error
+            ));
+        }
         for v in &self.vehicles {
+            if !v.yaw.is_finite() {
+                return Err(format!("vehicle {} has a non-finite yaw", v.id));
+            }
             check_vec("position", &v.pos)?;
             check_vec("velocity", &v.vel)?;
         }
@@ -149,6 +158,11 @@ impl Validate for WorldState {
 
 impl Validate for AgentStatus {
     fn validate(&self) -> Result<(), String> {
+        // Found by the decode_agent_status fuzz target: a NaN here used to pass.
+        let b = self.blocked_for_s;
+        if !(b.is_finite() && (0.0..=MAX_MAGNITUDE * 1e3).contains(&b)) {
+            return Err(format!("blocked_for_s {b} is not a duration"));
+        }
         Ok(())
     }
 }
@@ -240,5 +254,10 @@ mod tests {
             flags: 0,
         };
         assert!(decode::<CmdVel>(&encode(&c)).is_err());
+        let st = AgentStatus {
+            blocked_for_s: f64::NAN,
+            ..Default::default()
+        };
+        assert!(decode::<AgentStatus>(&encode(&st)).is_err());
     }
 }

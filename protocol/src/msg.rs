@@ -123,6 +123,15 @@ pub struct AgentStatus {
     pub repeats: u64,
     /// Zero-velocity commands sent because measurements were stale.
     pub stale_commands: u64,
+    /// Commands that collision avoidance turned (flag AVOIDING).
+    pub avoiding: u64,
+    /// Commands that collision avoidance stopped (flag BLOCKED).
+    pub blocked: u64,
+    /// How long avoidance has stopped this agent without a break, while its law asks it
+    /// to move (s).
+    pub blocked_for_s: f64,
+    /// Stopped by avoidance in most of the last `[avoidance] gridlock_after_s`.
+    pub gridlocked: bool,
 }
 
 /// End-of-mission summary (also written as `summary.json` by the world).
@@ -155,4 +164,33 @@ pub struct Summary {
     pub landed_positions: Vec<[f64; 3]>,
     /// How the mission ended: "duration", "converged", "operator-land", "emergency-stop".
     pub end_reason: String,
+    /// Swarm gridlock (from ground truth) at the end of the formation phase: over the last
+    /// `[avoidance] gridlock_after_s`, not converged, no progress (error down by < 2%) and
+    /// avoidance acting on some vehicle in most steps (see `skein-sim`'s `gridlock`).
+    #[serde(default)]
+    pub gridlock: bool,
+    /// How many times the swarm entered gridlock during the formation phase.
+    #[serde(default)]
+    pub gridlock_events: u64,
+    /// Scripted faults that were applied (`[[faults]]` in the scenario), in order.
+    #[serde(default)]
+    pub faults: Vec<String>,
+    /// Payloads the world dropped instead of acting on them.
+    #[serde(default)]
+    pub dropped_commands: DropCounts,
+}
+
+/// What a receiver dropped, by class.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DropCounts {
+    /// Did not decode (garbage, truncated, oversized, trailing bytes).
+    pub malformed: u64,
+    /// Another protocol version.
+    pub version: u64,
+    /// Decoded but invalid (non-finite or huge numbers).
+    pub invalid: u64,
+    /// A command whose body names another agent than its key, or no vehicle of this world.
+    pub wrong_agent: u64,
+    /// Operator messages that did not decode.
+    pub operator: u64,
 }

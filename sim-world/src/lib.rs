@@ -9,8 +9,16 @@
 //! - [`metrics`]: formation error, separations, collisions.
 //! - [`world`]: the mission (take-off, formation, landing) stepped at a fixed rate.
 //! - [`node`]: the process around it.
+//! - [`nearby`]: other vehicles close to an agent, reported for its collision avoidance.
+//! - [`gridlock`]: swarm gridlock from ground truth.
+//! - [`faults`]: scripted sensing faults (stall, loss, latency).
+//! - [`intake`]: checking commands and operator messages, with drop counters.
 
+pub mod faults;
+pub mod gridlock;
+pub mod intake;
 pub mod metrics;
+pub mod nearby;
 pub mod node;
 pub mod sensing;
 pub mod vehicle;

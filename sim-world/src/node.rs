@@ -8,10 +8,12 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context};
 use skein_bus::zenoh;
 use skein_config::scenario::ClockMode;
-use skein_protocol::{cmd_flags, decode, encode, CmdVel, Keys, OperatorCmd, Phase, Summary};
+use skein_protocol::{cmd_flags, encode, CmdVel, Keys, OperatorCmd, Phase, Summary};
 use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 
+use crate::faults::SensingFaults;
+use crate::intake::{check_command, check_operator, log_drop, IntakeCounters};
 use crate::world::World;
 
 pub struct WorldNode {
@@ -47,16 +49,22 @@ impl WorldNode {
         // published by its own agent).
         let ktx = tx.clone();
         let kkeys = keys.clone();
+        let counters = std::sync::Arc::new(IntakeCounters::default());
+        let kcount = counters.clone();
         let _cmd_sub = session
             .declare_subscriber(keys.cmd_vel_all())
             .callback(move |sample| {
-                let key_id = kkeys.agent_id_of(sample.key_expr().as_str());
-                match decode::<CmdVel>(&sample.payload().to_bytes()) {
-                    Ok(c) if Some(c.agent) == key_id && (c.agent as usize) < n => {
+                match check_command(
+                    &kkeys,
+                    sample.key_expr().as_str(),
+                    &sample.payload().to_bytes(),
+                    n,
+                    &kcount,
+                ) {
+                    Ok(c) => {
                         let _ = ktx.send(Event::Cmd(c));
                     }
-                    Ok(c) => tracing::warn!(key = %sample.key_expr(), agent = c.agent, "dropped command: wrong or unknown agent"),
-                    Err(e) => tracing::warn!(key = %sample.key_expr(), "dropped command: {e}"),
+                    Err(e) => log_drop(&kcount, &e),
                 }
             })
             .await
@@ -76,14 +84,15 @@ impl WorldNode {
             .await
             .map_err(|e| anyhow!("subscribe to liveliness: {e}"))?;
         let otx = tx.clone();
+        let ocount = counters.clone();
         let _op_sub = session
             .declare_subscriber(keys.operator())
             .callback(
-                move |sample| match decode::<OperatorCmd>(&sample.payload().to_bytes()) {
+                move |sample| match check_operator(&sample.payload().to_bytes(), &ocount) {
                     Ok(c) => {
                         let _ = otx.send(Event::Operator(c));
                     }
-                    Err(e) => tracing::warn!("dropped operator command: {e}"),
+                    Err(e) => log_drop(&ocount, &e),
                 },
             )
             .await
@@ -171,6 +180,10 @@ impl WorldNode {
         let shutdown = skein_bus::shutdown_signal();
         tokio::pin!(shutdown);
         let mut answered = vec![false; n];
+        let mut faults = SensingFaults::new(self.world.scenario(), self.world.dt);
+        // The sequence number each agent's answer must echo this step (None: nothing was
+        // delivered to it, so nothing is waited for).
+        let mut expect: Vec<Option<u64>> = vec![None; n];
         let mut last_phase = Phase::Waiting;
         let mut resent = 0u64;
 
@@ -181,10 +194,46 @@ impl WorldNode {
                     _ = &mut shutdown => { self.world.operator(skein_protocol::OperatorAction::Land); }
                 }
             }
-            // 1. Publish step k's measurements.
+            // Lock-step with no live agent at all (every agent lost, or the router is
+            // restarting): wait for one to come back rather than fly on without them.
+            if mode == ClockMode::Lockstep && alive.is_empty() && self.world.phase() == Phase::Formation {
+                tracing::warn!("no live agent; waiting for agents");
+                match tokio::time::timeout(self.wait_agents, rx.recv()).await {
+                    Ok(Some(Event::Alive(id, true))) if (id as usize) < n => {
+                        tracing::info!(agent = id, "agent alive again");
+                        alive.insert(id);
+                    }
+                    Ok(Some(Event::Operator(op))) => self.world.operator(op.action),
+                    Ok(Some(_)) => {}
+                    Ok(None) => return Err(anyhow!("session closed")),
+                    Err(_) => {
+                        return Err(anyhow!(
+                            "no agent alive for {:.0} s",
+                            self.wait_agents.as_secs_f64()
+                        ))
+                    }
+                }
+                continue;
+            }
+            // 1. Publish step k's measurements (through the scripted sensing faults).
             let k = self.world.step;
-            let sensing: Vec<Vec<u8>> = self.world.sense_all().iter().map(encode).collect();
+            let t_s = self.world.t_s();
+            if faults.stalled(t_s) && mode == ClockMode::Lockstep {
+                // A stall is a wall-clock event for the agents (their staleness limit is in
+                // seconds): pace the world in real time while it lasts.
+                tokio::time::sleep(period).await;
+            }
+            let sensing: Vec<Option<Vec<u8>>> = faults
+                .apply(t_s, self.world.sense_all())
+                .into_iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    expect[i] = s.as_ref().map(|s| s.seq);
+                    s.as_ref().map(encode)
+                })
+                .collect();
             for (p, s) in sensing_pubs.iter().zip(&sensing) {
+                let Some(s) = s else { continue };
                 if let Err(e) = p.put(s.as_slice()).await {
                     tracing::warn!("publish sensing: {e}");
                 }
@@ -195,18 +244,21 @@ impl WorldNode {
             answered.iter_mut().for_each(|a| *a = false);
             let step_deadline = Instant::now() + step_timeout;
             loop {
+                let waiting = |i: usize| alive.contains(&(i as u32)) && expect[i].is_some() && !answered[i];
                 let pending = match mode {
-                    ClockMode::Lockstep => (0..n).any(|i| alive.contains(&(i as u32)) && !answered[i]),
+                    ClockMode::Lockstep => (0..n).any(waiting),
                     ClockMode::Realtime => false,
                 };
                 if pending && last_send.elapsed() >= RESEND_AFTER {
                     // A measurement or its answer was lost: send the same bytes again (the
                     // agent answers a repeat with the command it already computed).
                     last_send = Instant::now();
-                    for i in (0..n).filter(|&i| alive.contains(&(i as u32)) && !answered[i]) {
+                    for i in (0..n).filter(|&i| waiting(i)) {
                         resent += 1;
                         tracing::debug!(step = k, agent = i, "re-sending measurement");
-                        let _ = sensing_pubs[i].put(sensing[i].as_slice()).await;
+                        if let Some(s) = &sensing[i] {
+                            let _ = sensing_pubs[i].put(s.as_slice()).await;
+                        }
                     }
                 }
                 let ev = if pending {
@@ -230,12 +282,17 @@ impl WorldNode {
                 };
                 match ev {
                     Event::Cmd(c) => {
-                        let for_this_step = c.seq == k && c.flags & cmd_flags::STALE == 0;
+                        let stale = c.flags & cmd_flags::STALE != 0;
+                        let for_this_step = Some(c.seq) == expect[c.agent as usize] && !stale;
                         match mode {
                             // In lock-step only the answer to step k counts; anything else is
-                            // a leftover from an earlier step or a stale-watchdog command.
+                            // a leftover from an earlier step. A stale-watchdog command (the
+                            // agent lost its measurements) is applied but answers nothing.
                             ClockMode::Lockstep if for_this_step => {
                                 answered[c.agent as usize] = true;
+                                self.world.command(&c);
+                            }
+                            ClockMode::Lockstep if stale => {
                                 self.world.command(&c);
                             }
                             ClockMode::Lockstep => {}
@@ -272,7 +329,19 @@ impl WorldNode {
         if resent > 0 {
             tracing::warn!(resent, "measurements re-sent after a lost message");
         }
-        let summary = self.world.summary(wall0.elapsed().as_secs_f64());
+        let mut summary = self.world.summary(wall0.elapsed().as_secs_f64());
+        summary.faults = self
+            .world
+            .scenario()
+            .faults
+            .iter()
+            .filter(|f| !f.is_process_fault())
+            .map(|f| f.describe())
+            .collect();
+        summary.dropped_commands = counters.snapshot();
+        if !faults.is_empty() {
+            tracing::info!(counters = ?faults.counters, "sensing faults applied");
+        }
         let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
         if let Some(dir) = &self.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -10,7 +10,9 @@ use skein_protocol::{
     cmd_flags, vehicle_flags, CmdVel, OperatorAction, Phase, Sensing, Summary, VehicleState, WorldState,
 };
 
+use crate::gridlock::GridlockWatch;
 use crate::metrics::{formation_error, Separation};
+use crate::nearby::{add_nearby, NearbyRange};
 use crate::sensing::SensingModel;
 use crate::vehicle::{Vehicle, COMMAND_TIMEOUT_S};
 
@@ -39,6 +41,9 @@ pub struct World {
     end_reason: Option<String>,
     estop: bool,
     late_steps: u64,
+    /// Other vehicles reported to each agent for its collision avoidance.
+    nearby: Option<NearbyRange>,
+    gridlock: GridlockWatch,
 }
 
 /// Why start positions could not be drawn.
@@ -83,7 +88,11 @@ impl World {
         let pos: Vec<[f64; 3]> = vehicles.iter().map(|v| v.pos).collect();
         separation.update(&pos);
         let last_error = formation_error(&pos, &scenario.formation.points);
+        let nearby = NearbyRange::for_avoidance(&scenario.avoidance);
+        let gridlock = GridlockWatch::new(scenario.avoidance.gridlock_after_s);
         Ok(World {
+            nearby,
+            gridlock,
             dt: 1.0 / scenario.clock.rate_hz,
             scenario,
             step: 0,
@@ -134,9 +143,22 @@ impl World {
     /// Every agent's measurement for the current step (seq = step).
     pub fn sense_all(&mut self) -> Vec<Sensing> {
         let (step, t) = (self.step, self.t_ns());
-        (0..self.n())
+        let mut out: Vec<Sensing> = (0..self.n())
             .map(|i| self.sensing.measure(i, &self.vehicles, step, t, &mut self.rng))
-            .collect()
+            .collect();
+        if let Some(range) = self.nearby {
+            for (i, s) in out.iter_mut().enumerate() {
+                add_nearby(
+                    s,
+                    i,
+                    &self.vehicles,
+                    range,
+                    self.scenario.sensing.noise_std,
+                    &mut self.rng,
+                );
+            }
+        }
+        out
     }
 
     /// Hand a command to its vehicle. Returns false if it was not for a known vehicle.
@@ -239,6 +261,12 @@ impl World {
         if self.final_positions.is_none() {
             self.last_error = formation_error(&pos, &self.scenario.formation.points);
             if self.phase == Phase::Formation {
+                let converged = self.last_error < self.scenario.converged_threshold;
+                let vehicles = self.state().vehicles;
+                self.gridlock
+                    .update(self.t_s(), self.last_error, converged, &vehicles);
+            }
+            if self.phase == Phase::Formation {
                 if self.last_error < self.scenario.converged_threshold {
                     self.below_since_s.get_or_insert(self.t_s());
                 } else {
@@ -305,6 +333,10 @@ impl World {
             final_positions,
             landed_positions: self.positions(),
             end_reason: self.end_reason.clone().unwrap_or_else(|| "unfinished".into()),
+            gridlock: self.gridlock.active,
+            gridlock_events: self.gridlock.events,
+            faults: Vec::new(),
+            dropped_commands: Default::default(),
         }
     }
 }

@@ -146,6 +146,18 @@ fn agent_drops_garbage_and_keeps_answering() {
         ("huge", nan(2, 1e300)),
         ("addressed to agent 3", nan(3, 1.0)),
         (
+            "duplicate neighbour",
+            encode(&Sensing {
+                agent: 2,
+                seq: 4,
+                stamp_ns: 0,
+                neighbors: vec![
+                    Measurement { id: 0, rel: [1.0; 3] },
+                    Measurement { id: 0, rel: [2.0; 3] },
+                ],
+            }),
+        ),
+        (
             "unknown neighbour",
             encode(&Sensing {
                 agent: 2,
@@ -178,13 +190,13 @@ fn agent_drops_garbage_and_keeps_answering() {
         .lock()
         .unwrap()
         .iter()
-        .find(|c| c.seq == 107 && c.flags == 0)
+        .find(|c| c.seq == 108 && c.flags == 0)
         .unwrap();
     assert!(cmd.vel.iter().all(|x| x.is_finite()));
 
     // Its counters saw every class, exactly.
     let counted = |s: &AgentStatus| {
-        s.dropped_malformed == 3 && s.dropped_version == 1 && s.dropped_invalid == 4 && s.answered == 8
+        s.dropped_malformed == 3 && s.dropped_version == 1 && s.dropped_invalid == 5 && s.answered == 9
     };
     assert!(
         wait_until(Duration::from_secs(5), || status
@@ -198,10 +210,10 @@ fn agent_drops_garbage_and_keeps_answering() {
     // An older sequence number is dropped; the latest one again (a retry after a lost
     // answer) gets the very same command, not a new computation from the new content.
     let before = cmds.lock().unwrap().iter().filter(|c| c.flags == 0).count();
-    put(valid(105));
+    put(valid(106));
     put(encode(&Sensing {
         agent: 2,
-        seq: 107,
+        seq: 108,
         stamp_ns: 0,
         neighbors: vec![Measurement { id: 1, rel: [9.0; 3] }],
     }));
@@ -217,9 +229,9 @@ fn agent_drops_garbage_and_keeps_answering() {
     assert_eq!(
         got.len(),
         before + 2,
-        "105 dropped, 107 re-answered, 200 answered: {got:?}"
+        "106 dropped, 108 re-answered, 200 answered: {got:?}"
     );
-    assert_eq!(got[before], cmd, "the retry of 107 got the original answer");
+    assert_eq!(got[before], cmd, "the retry of 108 got the original answer");
     assert!(
         wait_until(Duration::from_secs(5), || status
             .lock()

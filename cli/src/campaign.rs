@@ -1,0 +1,343 @@
+//! `skein campaign`: many seeded random missions, to measure safety with numbers.
+//!
+//! Mission k (seed = `--seed` + k) draws 6..=16 agents, a random 3D formation whose points
+//! respect the avoidance geometry (no two desired points inside each other's safety
+//! cylinder: the formation must be reachable without violating the rule), a sparse graph
+//! (each agent linked to its few nearest, made connected; the designer rejects the graphs
+//! that admit no stabilising gain, and those draws are skipped and counted), random start
+//! positions in the air and sensing noise. Each mission runs as real processes in
+//! lock-step (`skein run`'s machinery), with collision avoidance on. The table reports
+//! collisions (centres closer than 2 x vehicle radius), convergence, gridlock and the
+//! smallest separation seen.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Args;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use skein_config::{Formation, Scenario};
+use skein_deploy::{run_mission, MissionSpec};
+use skein_designer::{design, DesignOptions};
+use skein_protocol::Summary;
+
+#[derive(Args)]
+pub struct CampaignArgs {
+    /// Number of missions to fly (designer rejections do not count).
+    #[arg(long, default_value_t = 200)]
+    pub missions: u64,
+    /// Output directory: one directory per mission, campaign.json and campaign.md.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// First seed (mission k uses seed + k).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Fewest and most agents per mission.
+    #[arg(long, default_value_t = 6)]
+    pub min_agents: usize,
+    #[arg(long, default_value_t = 16)]
+    pub max_agents: usize,
+    /// Avoidance mode for every agent: cylinder, grid or sphere; `off` flies without
+    /// avoidance (for comparison).
+    #[arg(long, default_value = "cylinder", value_parser = ["cylinder", "grid", "sphere", "off"])]
+    pub avoidance: String,
+    /// Formation-phase length (simulated seconds); missions end earlier once converged.
+    #[arg(long, default_value_t = 120.0)]
+    pub duration_s: f64,
+}
+
+/// One drawn mission, before it is flown.
+struct Draw {
+    n: usize,
+    points: Vec<[f64; 3]>,
+    edges: Vec<[usize; 2]>,
+    noise: f64,
+}
+
+/// Desired points: horizontal spacing at least `h_gap` or vertical spacing at least
+/// `v_gap` for every pair (outside each other's safety region, with a margin).
+fn draw(rng: &mut ChaCha8Rng, n: usize, h_gap: f64, v_gap: f64) -> Draw {
+    let side = 1.2 * (n as f64).sqrt();
+    let mut points: Vec<[f64; 3]> = Vec::with_capacity(n);
+    while points.len() < n {
+        let p = [
+            rng.gen_range(-side / 2.0..side / 2.0),
+            rng.gen_range(-side / 2.0..side / 2.0),
+            rng.gen_range(0.0..1.5),
+        ];
+        let ok = points.iter().all(|q| {
+            let h = (p[0] - q[0]).hypot(p[1] - q[1]);
+            h >= h_gap || (p[2] - q[2]).abs() >= v_gap
+        });
+        if ok {
+            points.push(p);
+        }
+    }
+    // Sparse graph: each agent to its k nearest, then join components nearest-first.
+    let k = rng.gen_range(3..=5usize).min(n - 1);
+    let mut edges: Vec<[usize; 2]> = Vec::new();
+    let d = |a: &[f64; 3], b: &[f64; 3]| {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    for i in 0..n {
+        let mut others: Vec<usize> = (0..n).filter(|&j| j != i).collect();
+        others.sort_by(|&a, &b| d(&points[i], &points[a]).total_cmp(&d(&points[i], &points[b])));
+        for &j in others.iter().take(k) {
+            let e = [i.min(j), i.max(j)];
+            if !edges.contains(&e) {
+                edges.push(e);
+            }
+        }
+    }
+    loop {
+        let comp = components(n, &edges);
+        if comp.iter().all(|&c| c == comp[0]) {
+            break;
+        }
+        let mut best = (f64::INFINITY, 0, 0);
+        for i in 0..n {
+            for j in 0..n {
+                if comp[i] == comp[0] && comp[j] != comp[0] && d(&points[i], &points[j]) < best.0 {
+                    best = (d(&points[i], &points[j]), i, j);
+                }
+            }
+        }
+        edges.push([best.1.min(best.2), best.1.max(best.2)]);
+    }
+    edges.sort();
+    Draw {
+        n,
+        points,
+        edges,
+        noise: rng.gen_range(0.0..0.01),
+    }
+}
+
+fn components(n: usize, edges: &[[usize; 2]]) -> Vec<usize> {
+    let mut c: Vec<usize> = (0..n).collect();
+    let mut changed = true;
+    while changed {
+        changed = false;
+        for &[a, b] in edges {
+            let m = c[a].min(c[b]);
+            if c[a] != m || c[b] != m {
+                c[a] = m;
+                c[b] = m;
+                changed = true;
+            }
+        }
+    }
+    c
+}
+
+fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let pts: Vec<String> = dr
+        .points
+        .iter()
+        .map(|p| format!("[{:.4}, {:.4}, {:.4}]", p[0], p[1], p[2]))
+        .collect();
+    let edges: Vec<String> = dr.edges.iter().map(|e| format!("[{}, {}]", e[0], e[1])).collect();
+    std::fs::write(
+        dir.join("formation.toml"),
+        format!(
+            "name = \"campaign-{k}\"\npoints = [{}]\nedges = [{}]\n",
+            pts.join(", "),
+            edges.join(", ")
+        ),
+    )?;
+    let side = 2.0 * (dr.n as f64).sqrt();
+    let scenario = format!(
+        "# campaign mission {k}: {n} agents, {e} edges\n\
+         formation = \"formation.toml\"\nduration_s = {dur}\nseed = {seed}\n\n\
+         [start]\nrandom = {{ min = [{lo}, {lo}, 0.5], max = [{hi}, {hi}, 3.0], min_separation = 0.6 }}\n\n\
+         [vehicle]\nmodel = \"kinematic\"\nmax_speed = 0.5\nradius = 0.1\n\n\
+         [sensing]\nnoise_std = {noise:.4}\nyaw = \"random\"\n\n\
+         [avoidance]\n{avoid}\n\n\
+         [clock]\nmode = \"lockstep\"\nrate_hz = 50.0\nstep_timeout_s = 2.0\n\n\
+         [mission]\ntakeoff_height = 0.0\nland = false\nhold_converged_s = 3.0\n",
+        n = dr.n,
+        e = dr.edges.len(),
+        dur = a.duration_s,
+        lo = -side / 2.0,
+        hi = side / 2.0,
+        noise = dr.noise,
+        avoid = if a.avoidance == "off" {
+            "enabled = false".to_owned()
+        } else {
+            format!("mode = \"{}\"", a.avoidance)
+        },
+    );
+    let p = dir.join("scenario.toml");
+    std::fs::write(&p, scenario)?;
+    Ok(p)
+}
+
+struct Row {
+    k: u64,
+    seed: u64,
+    n: usize,
+    edges: usize,
+    s: Summary,
+}
+
+pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
+    if a.min_agents < 3 || a.max_agents < a.min_agents {
+        eprintln!("skein campaign: need 3 <= --min-agents <= --max-agents");
+        return Ok(ExitCode::from(2));
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    // Desired points at least this far apart horizontally, or this far vertically: outside
+    // each other's safety cylinder (radius 0.45, height 1.0) by a margin.
+    let (h_gap, v_gap) = (0.7, 0.8);
+    println!(
+        "{:>4} {:>5} {:>3} {:>5} {:>9} {:>8} {:>8} {:>9} {:>7} {:>8}",
+        "k", "seed", "n", "edges", "converged", "error%", "t_conv", "min_sep", "collis", "gridlock"
+    );
+    let mut rows: Vec<Row> = Vec::new();
+    let mut rejected = 0u64;
+    let mut failed: Vec<String> = Vec::new();
+    let mut k = 0u64;
+    let mut attempt = 0u64;
+    let wall0 = std::time::Instant::now();
+    while (rows.len() as u64) < a.missions {
+        let seed = a.seed + attempt;
+        attempt += 1;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = rng.gen_range(a.min_agents..=a.max_agents);
+        let dr = draw(&mut rng, n, h_gap, v_gap);
+        let dir = a.out.join(format!("mission-{k:03}"));
+        let scenario_path = write_files(&dir, k, seed, &dr, &a)?;
+        let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let formation: &Formation = &scenario.formation;
+        let gains = match design(formation, &DesignOptions::default()) {
+            Ok(d) => d.gains,
+            Err(e) => {
+                // Not stabilisable (or degenerate): skip this draw, as a user would.
+                rejected += 1;
+                std::fs::write(dir.join("rejected.txt"), format!("{e}\n"))?;
+                let _ = std::fs::rename(&dir, a.out.join(format!("rejected-seed-{seed}")));
+                continue;
+            }
+        };
+        let gains_path = dir.join("gains.json");
+        gains.write(&gains_path)?;
+        let spec = MissionSpec {
+            scenario,
+            gains_path,
+            run_dir: dir.clone(),
+            swarm: format!("campaign{k}"),
+            port: None,
+            clock: None,
+            progress: false,
+        };
+        let s = match rt.block_on(run_mission(spec)) {
+            Ok(o) => o.summary,
+            Err(e) => {
+                // A mission that could not run is a failure of the stack, not a skip.
+                let msg = format!("mission {k} (seed {seed}): {e:#}");
+                eprintln!("skein campaign: {msg}");
+                failed.push(msg);
+                k += 1;
+                continue;
+            }
+        };
+        println!(
+            "{:>4} {:>5} {:>3} {:>5} {:>9} {:>8.3} {:>8} {:>9.3} {:>7} {:>8}",
+            k,
+            seed,
+            n,
+            dr.edges.len(),
+            s.converged,
+            s.formation_error * 100.0,
+            s.time_to_converge_s.map_or("-".into(), |t| format!("{t:.1}")),
+            s.min_separation_m,
+            s.collisions,
+            s.gridlock
+        );
+        rows.push(Row {
+            k,
+            seed,
+            n,
+            edges: dr.edges.len(),
+            s,
+        });
+        k += 1;
+    }
+    let m = rows.len() as f64;
+    let conv = rows.iter().filter(|r| r.s.converged).count();
+    let grid = rows.iter().filter(|r| r.s.gridlock).count();
+    let grid_any = rows.iter().filter(|r| r.s.gridlock_events > 0).count();
+    let colliding = rows.iter().filter(|r| r.s.collisions > 0).count();
+    let collisions: u64 = rows.iter().map(|r| r.s.collisions).sum();
+    let min_sep = rows
+        .iter()
+        .map(|r| r.s.min_separation_m)
+        .fold(f64::INFINITY, f64::min);
+    let late: u64 = rows.iter().map(|r| r.s.late_steps).sum();
+    let mut t_conv: Vec<f64> = rows.iter().filter_map(|r| r.s.time_to_converge_s).collect();
+    t_conv.sort_by(f64::total_cmp);
+    let median = t_conv.get(t_conv.len() / 2).copied().unwrap_or(f64::NAN);
+    let wall = wall0.elapsed().as_secs_f64();
+    let table = format!(
+        "| quantity | value |\n|---|---|\n\
+         | missions flown | {} ({} designer rejections skipped, {} failed to run) |\n\
+         | agents per mission | {}..={} |\n\
+         | avoidance | {} |\n\
+         | collisions (centres < 2 x 0.1 m) | **{collisions}** in {colliding} missions |\n\
+         | smallest separation seen | {min_sep:.3} m |\n\
+         | converged (error < 1%) | {conv}/{} ({:.1}%) |\n\
+         | gridlock at the end | {grid}/{} ({:.1}%) |\n\
+         | gridlock at some point | {grid_any}/{} |\n\
+         | median time to converge | {median:.1} s (simulated) |\n\
+         | lock-step late steps | {late} |\n\
+         | wall time | {:.0} s |\n",
+        rows.len(),
+        rejected,
+        failed.len(),
+        a.min_agents,
+        a.max_agents,
+        a.avoidance,
+        rows.len(),
+        100.0 * conv as f64 / m,
+        rows.len(),
+        100.0 * grid as f64 / m,
+        rows.len(),
+        wall
+    );
+    println!("\n{table}");
+    let runs: Vec<serde_json::Value> = rows
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "mission": r.k, "seed": r.seed, "agents": r.n, "edges": r.edges,
+                "converged": r.s.converged, "formation_error": r.s.formation_error,
+                "time_to_converge_s": r.s.time_to_converge_s, "min_separation_m": r.s.min_separation_m,
+                "collisions": r.s.collisions, "gridlock": r.s.gridlock, "gridlock_events": r.s.gridlock_events,
+                "late_steps": r.s.late_steps, "wall_time_s": r.s.wall_time_s,
+            })
+        })
+        .collect();
+    let json = serde_json::json!({
+        "missions": rows.len(), "rejected": rejected, "failed": failed,
+        "avoidance": a.avoidance, "converged": conv, "gridlock": grid, "gridlock_any": grid_any,
+        "collisions": collisions, "missions_with_collisions": colliding,
+        "min_separation_m": min_sep, "median_time_to_converge_s": median,
+        "wall_time_s": wall, "runs": runs,
+    });
+    std::fs::write(
+        a.out.join("campaign.json"),
+        serde_json::to_string_pretty(&json)? + "\n",
+    )?;
+    std::fs::write(a.out.join("campaign.md"), table)?;
+    Ok(if collisions == 0 && failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    })
+}

@@ -1,0 +1,13 @@
+//! `decode::<Sensing>` on arbitrary bytes: never panics; whatever it accepts is valid,
+//! and survives a round trip through the encoder unchanged.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use skein_protocol::{decode, encode, Sensing, Validate};
+
+fuzz_target!(|data: &[u8]| {
+    if let Ok(m) = decode::<Sensing>(data) {
+        assert!(m.validate().is_ok());
+        assert_eq!(decode::<Sensing>(&encode(&m)).as_ref(), Ok(&m));
+    }
+});

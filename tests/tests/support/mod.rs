@@ -1,0 +1,164 @@
+//! Shared by the safety and fault tests: scenarios written into a scratch directory, a
+//! mission launched as `skein run` on a known router port, and a recorder of the world's
+//! ground truth over a real Zenoh client session.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use skein_bus::zenoh;
+use skein_protocol::{decode, WorldState};
+use skein_tests::*;
+
+/// `examples/pyramid/lockstep.toml` in `dir` (with its formation), edited by `edit`, plus
+/// `extra` appended (e.g. `[[faults]]` tables). Returns the scenario path.
+pub fn pyramid_scenario(dir: &Path, edit: impl Fn(String) -> String, extra: &str) -> PathBuf {
+    std::fs::copy(
+        root().join("examples/pyramid/pyramid.toml"),
+        dir.join("pyramid.toml"),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(root().join("examples/pyramid/lockstep.toml")).unwrap();
+    let p = dir.join("scenario.toml");
+    std::fs::write(&p, format!("{}\n{extra}", edit(text))).unwrap();
+    p
+}
+
+/// A running `skein run`, killed if the test fails before it ends.
+pub struct Mission {
+    pub child: Child,
+    pub endpoint: String,
+    pub out: PathBuf,
+}
+
+impl Drop for Mission {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Mission {
+    pub fn start(scenario: &Path, out: &Path, swarm: &str, extra: &[&str]) -> Mission {
+        let port = free_port();
+        let mut args = vec![
+            "run".to_owned(),
+            scenario.display().to_string(),
+            "--out".to_owned(),
+            out.display().to_string(),
+            "--port".to_owned(),
+            port.to_string(),
+            "--swarm".to_owned(),
+            swarm.to_owned(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let child = Command::new(bin("skein"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        Mission {
+            child,
+            endpoint: format!("tcp/127.0.0.1:{port}"),
+            out: out.to_path_buf(),
+        }
+    }
+
+    /// Wait for `skein run` to end (within `limit`); the summary it wrote.
+    pub fn finish(mut self, limit: Duration) -> serde_json::Value {
+        assert!(
+            wait_until(limit, || self.child.try_wait().unwrap().is_some()),
+            "skein run did not finish within {limit:?}"
+        );
+        let child = std::mem::replace(&mut self.child, Command::new("true").spawn().unwrap());
+        let o = child.wait_with_output().unwrap();
+        assert!(
+            o.status.success(),
+            "skein run failed\nstdout:\n{}\nstderr:\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        read_json(&self.out.join("summary.json"))
+    }
+}
+
+/// Every world state seen on the bus, in arrival order.
+pub struct Recorder {
+    pub session: zenoh::Session,
+    pub states: Arc<Mutex<Vec<WorldState>>>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Recorder {
+    pub fn new(rt: &tokio::runtime::Runtime, endpoint: &str, swarm: &str) -> Recorder {
+        let bus = skein_bus::BusArgs::local(endpoint, swarm);
+        let session = rt.block_on(bus.open()).expect("connect to the mission's router");
+        let keys = skein_protocol::Keys::new(swarm).unwrap();
+        let states: Arc<Mutex<Vec<WorldState>>> = Arc::default();
+        let sink = states.clone();
+        let sub = rt
+            .block_on(async {
+                session
+                    .declare_subscriber(keys.world_state())
+                    .callback(move |s| {
+                        if let Ok(ws) = decode::<WorldState>(&s.payload().to_bytes()) {
+                            sink.lock().unwrap().push(ws);
+                        }
+                    })
+                    .await
+            })
+            .unwrap();
+        Recorder {
+            session,
+            states,
+            _sub: sub,
+        }
+    }
+
+    /// States with mission time in `[from_s, to_s)`.
+    pub fn between(&self, from_s: f64, to_s: f64) -> Vec<WorldState> {
+        self.states
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|w| {
+                let t = w.t_ns as f64 * 1e-9;
+                t >= from_s && t < to_s
+            })
+            .cloned()
+            .collect()
+    }
+
+    pub fn latest_t(&self) -> f64 {
+        self.states
+            .lock()
+            .unwrap()
+            .last()
+            .map_or(0.0, |w| w.t_ns as f64 * 1e-9)
+    }
+}
+
+pub fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+pub fn horizontal_speed(v: &skein_protocol::VehicleState) -> f64 {
+    v.vel[0].hypot(v.vel[1])
+}
+
+/// Lines of a log file that contain `needle`.
+pub fn count_in(path: &Path, needle: &str) -> usize {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| l.contains(needle))
+        .count()
+}
