@@ -5,6 +5,7 @@
 mod campaign;
 mod design;
 mod run;
+mod study;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,6 +34,11 @@ enum Command {
     /// Fly many seeded random missions (6-16 agents, random formations and sparse graphs,
     /// random starts, noise) and report collisions, convergence and gridlock.
     Campaign(campaign::CampaignArgs),
+    /// Reproduce the paper's robustness claims (noise, dynamics, saturation, scaling and
+    /// rotation of u, tilted frames): one lock-step mission per setting, and a table.
+    Robustness(study::RobustnessArgs),
+    /// Measure lock-step speed (steps/s, real-time factor) per vehicle model and swarm size.
+    BenchSim(study::BenchArgs),
     /// Fly the paper's experiment in real time: 5 vehicles, square pyramid, take off, form, land.
     Demo {
         /// Run directory (default: runs/demo-<unix time>).
@@ -50,6 +56,8 @@ fn main() -> ExitCode {
         Command::Sweep(a) => run::sweep(a),
         Command::Campaign(a) => campaign::main(a),
         Command::Demo { out } => run::demo(out),
+        Command::Robustness(a) => study::robustness(a),
+        Command::BenchSim(a) => study::bench(a),
     };
     match result {
         Ok(code) => code,

@@ -102,7 +102,7 @@ pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
 
 /// The gains to fly: `--gains`, else the scenario's `gains`, else designed now into
 /// `DIR/gains.json`.
-fn resolve_gains(
+pub(crate) fn resolve_gains(
     scenario: &Scenario,
     gains: Option<PathBuf>,
     out: &Path,
@@ -135,7 +135,7 @@ fn resolve_gains(
     }
 }
 
-fn execute(
+pub(crate) fn execute(
     scenario: Scenario,
     gains_path: &Path,
     out: &Path,

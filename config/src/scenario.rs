@@ -8,13 +8,25 @@
 //! [start]
 //! positions = [[0.0, 1.5, 0.0], ...]   # or: random = { min = [x,y,z], max = [x,y,z], min_separation = 1.0 }
 //! [vehicle]
-//! model = "kinematic"
+//! model = "kinematic"            # or "first-order", "quadrotor" (docs/SIMULATOR.md)
 //! max_speed = 0.5                # m/s
 //! radius = 0.1                   # centres closer than 2*radius are a collision
+//! hover_after_s = 0.5            # watchdog: no command this long -> level and hover
+//! land_after_s = 2.0             # watchdog: no command this long -> land
+//! [vehicle.quadrotor]            # Crazyflie-sized defaults; see `Quadrotor`
 //! [sensing]
-//! noise_std = 0.0                # metres, per axis
+//! source = "direct"              # or "vicon": fake mocap frames + the skein-sensing process
+//! frame = "level"                # or "body": measurements tilt with the vehicle's attitude
+//! noise_std = 0.0                # metres, per axis (direct only; vicon: mocap.noise_std)
 //! yaw = "random"                 # or degrees, the same for every agent
-//! [avoidance]                  # in each agent, from its own measurements (docs/SAFETY.md)
+//! range_m = 3.0                  # optional: neighbours farther away are not measured
+//! dropout = 0.0                  # probability that one neighbour is missing from one measurement
+//! [mocap]                        # the fake Vicon (source = "vicon"); faults in docs/SIMULATOR.md
+//! rate_hz = 100.0
+//! noise_std = 0.0005
+//! [disturbance]                  # wind, downwash, and test instruments that perturb u
+//! command_rotation_deg = 0.0
+//! [avoidance]                    # in each agent, from its own measurements (docs/SAFETY.md)
 //! enabled = true
 //! mode = "cylinder"              # exact boundary direction; "grid" (authors' 50 headings); "sphere" (3D)
 //! radius = 0.45                  # keep-out distance between centres (horizontal for cylinders)
@@ -53,6 +65,8 @@ pub struct Scenario {
     pub start: Start,
     pub vehicle: Vehicle,
     pub sensing: Sensing,
+    pub mocap: Mocap,
+    pub disturbance: Disturbance,
     pub avoidance: Avoidance,
     pub clock: Clock,
     pub mission: Mission,
@@ -78,6 +92,11 @@ pub enum Start {
 pub enum VehicleModel {
     /// Velocity tracked exactly, speed-limited.
     Kinematic,
+    /// Velocity tracks the setpoint with a time constant, limited acceleration and speed.
+    FirstOrder,
+    /// Rigid body with motor thrusts, under a cascaded velocity -> attitude -> rate
+    /// controller: the vehicle tilts to accelerate.
+    Quadrotor,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -85,6 +104,71 @@ pub struct Vehicle {
     pub model: VehicleModel,
     pub max_speed: f64,
     pub radius: f64,
+    /// `first-order`: time constant of the velocity response (s).
+    pub time_constant_s: f64,
+    /// `first-order`: acceleration limit (m/s^2).
+    pub max_accel: f64,
+    /// Internal integration rate: every world step is split into
+    /// `ceil(substep_hz / clock.rate_hz)` equal substeps.
+    pub substep_hz: f64,
+    /// Firmware watchdog: without a command for this long the vehicle levels and hovers.
+    pub hover_after_s: f64,
+    /// Firmware watchdog: without a command for this long the vehicle lands (and stays down).
+    pub land_after_s: f64,
+    pub quadrotor: Quadrotor,
+}
+
+/// The `quadrotor` model's parameters. Defaults are a Crazyflie 2.x (27 g frame plus
+/// battery and markers) with a PID-like cascaded controller, tuned for this model.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Quadrotor {
+    /// kg.
+    pub mass: f64,
+    /// Centre to motor axis (m); motors in an X.
+    pub arm: f64,
+    /// Principal moments of inertia (kg m^2).
+    pub inertia: [f64; 3],
+    /// Largest thrust of all four motors together (N).
+    pub max_thrust: f64,
+    /// First-order lag of each motor's thrust (s).
+    pub motor_time_constant_s: f64,
+    /// Yaw torque per newton of thrust (m), sign alternating between motors.
+    pub yaw_torque_per_thrust: f64,
+    /// Linear aerodynamic drag (kg/s): force = drag * (air velocity - vehicle velocity).
+    pub drag: f64,
+    /// Tilt limit of the velocity controller (degrees).
+    pub max_tilt_deg: f64,
+    /// Velocity loop: acceleration per m/s of velocity error (1/s).
+    pub velocity_gain: f64,
+    /// Velocity loop integral gain (1/s^2), so wind leaves no steady error.
+    pub velocity_integral_gain: f64,
+    /// Attitude loop: body rate per radian of attitude error (1/s).
+    pub attitude_gain: f64,
+    /// Rate loop: angular acceleration per rad/s of rate error (1/s).
+    pub rate_gain: f64,
+    /// Body-rate limit of the attitude loop (degrees/s).
+    pub max_rate_dps: f64,
+}
+
+impl Default for Quadrotor {
+    fn default() -> Self {
+        Quadrotor {
+            mass: 0.033,
+            arm: 0.046,
+            inertia: [1.66e-5, 1.66e-5, 2.93e-5],
+            max_thrust: 0.6,
+            motor_time_constant_s: 0.02,
+            yaw_torque_per_thrust: 0.006,
+            drag: 0.006,
+            max_tilt_deg: 25.0,
+            velocity_gain: 2.5,
+            velocity_integral_gain: 1.0,
+            attitude_gain: 8.0,
+            rate_gain: 25.0,
+            max_rate_dps: 360.0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -95,10 +179,209 @@ pub enum Yaw {
     Fixed(f64),
 }
 
+/// Where measurements come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensingSource {
+    /// The world computes each agent's relative measurements itself.
+    Direct,
+    /// The world only publishes motion-capture frames (a fake Vicon); the separate
+    /// `skein-sensing` process turns them into measurements.
+    Vicon,
+}
+
+/// Which frame an agent's measurements (and so its commands) are expressed in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensingFrame {
+    /// z along true vertical, x along the vehicle's heading.
+    Level,
+    /// The vehicle's body frame: tilts with its attitude (the authors' Vicon body axes).
+    Body,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sensing {
+    /// Direct source: Gaussian noise on each relative position, per axis (m).
     pub noise_std: f64,
     pub yaw: Yaw,
+    pub source: SensingSource,
+    pub frame: SensingFrame,
+    /// Direct source: delay between taking a measurement and delivering it (s).
+    pub latency_s: f64,
+    /// Measurements per second per agent; `None`: one per world step.
+    pub rate_hz: Option<f64>,
+    /// Probability that a neighbour is left out of one measurement.
+    pub dropout: f64,
+    /// Neighbours farther than this are not measured (the graph varies in time).
+    pub range_m: Option<f64>,
+    /// Vicon source: a body whose last good pose is older than this is stale (s).
+    pub stale_after_s: f64,
+    /// Vicon source: a pose implying a faster jump than this (m/s) is an outlier.
+    pub max_jump_speed: f64,
+}
+
+/// How the fake Vicon reports an occluded body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OcclusionStyle {
+    /// Listed with `occluded = true` (Vicon DataStream's flag).
+    Flag,
+    /// Left out of the frame (libmotioncapture's behaviour).
+    Absent,
+}
+
+/// One scripted occlusion: agent `agent`'s body is not seen during the window.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Occlusion {
+    pub agent: u32,
+    pub start_s: f64,
+    pub duration_s: f64,
+}
+
+/// A time window of mission time (s).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Window {
+    pub start_s: f64,
+    pub duration_s: f64,
+}
+
+/// The fake Vicon (`sensing.source = "vicon"`): rate, timing, noise and faults.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Mocap {
+    /// Camera frames per second.
+    pub rate_hz: f64,
+    /// Fixed capture-to-output latency (s).
+    pub latency_s: f64,
+    /// Extra latency drawn uniformly in [0, jitter_s] per frame (bursts when > 1/rate).
+    pub jitter_s: f64,
+    /// Gaussian position noise per axis (m).
+    pub noise_std: f64,
+    /// Gaussian attitude noise per axis (degrees).
+    pub rotation_noise_deg: f64,
+    /// Probability that a whole frame is lost (a gap in frame numbers).
+    pub drop_prob: f64,
+    /// Probability, per body and frame, of an outlier jump of `outlier_m`.
+    pub outlier_prob: f64,
+    pub outlier_m: f64,
+    /// Body names are `<body_prefix><agent id + first_body>`: cf1, cf2, ...
+    pub body_prefix: String,
+    pub first_body: u32,
+    pub occlusion_style: OcclusionStyle,
+    /// Scripted occlusions.
+    pub occlusions: Vec<Occlusion>,
+    /// Random occlusion episodes: expected starts per body per second ...
+    pub occlusion_rate_hz: f64,
+    /// ... each lasting this long (s).
+    pub occlusion_duration_s: f64,
+    /// No frames at all during these windows (frame numbers go on: a gap).
+    pub stalls: Vec<Window>,
+    /// The mocap system restarts: no frames for the window, then frame numbers (and the
+    /// vendor clock) start again from zero.
+    pub restarts: Vec<Window>,
+}
+
+impl Default for Mocap {
+    fn default() -> Self {
+        Mocap {
+            rate_hz: 100.0,
+            latency_s: 0.004,
+            jitter_s: 0.001,
+            noise_std: 0.0005,
+            rotation_noise_deg: 0.1,
+            drop_prob: 0.0,
+            outlier_prob: 0.0,
+            outlier_m: 0.3,
+            body_prefix: "cf".into(),
+            first_body: 1,
+            occlusion_style: OcclusionStyle::Flag,
+            occlusions: Vec::new(),
+            occlusion_rate_hz: 0.0,
+            occlusion_duration_s: 0.3,
+            stalls: Vec::new(),
+            restarts: Vec::new(),
+        }
+    }
+}
+
+impl Mocap {
+    /// The mocap body name of agent `id`.
+    pub fn body_name(&self, id: u32) -> String {
+        format!("{}{}", self.body_prefix, id as u64 + self.first_body as u64)
+    }
+
+    /// The agent id a body name stands for, if it is one of ours.
+    pub fn agent_of(&self, name: &str) -> Option<u32> {
+        let digits = name.strip_prefix(self.body_prefix.as_str())?;
+        if digits.is_empty() || (digits.len() > 1 && digits.starts_with('0')) {
+            return None;
+        }
+        if !digits.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        let k: u64 = digits.parse().ok()?;
+        k.checked_sub(self.first_body as u64)
+            .and_then(|id| u32::try_from(id).ok())
+    }
+}
+
+/// Wind: a constant air velocity plus seeded gusts (an Ornstein-Uhlenbeck process).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wind {
+    /// Mean air velocity, world frame (m/s).
+    #[serde(default)]
+    pub mean: [f64; 3],
+    /// Standard deviation of the gusts per axis (m/s).
+    #[serde(default)]
+    pub gust_std: f64,
+    /// Correlation time of the gusts (s).
+    #[serde(default = "d_gust_tau")]
+    pub gust_tau_s: f64,
+}
+
+/// Downwash: a vehicle below another is pushed down.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Downwash {
+    /// Peak downward force, as a fraction of the lower vehicle's weight.
+    #[serde(default = "d_dw_force")]
+    pub force_frac: f64,
+    /// Gaussian radius of the jet (m).
+    #[serde(default = "d_dw_radius")]
+    pub radius_m: f64,
+    /// The force fades linearly to zero this far below the upper vehicle (m).
+    #[serde(default = "d_dw_depth")]
+    pub depth_m: f64,
+}
+
+/// A positive, time-varying gain on u: `min + (max - min) (1 + sin(2 pi t / period)) / 2`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandScale {
+    pub min: f64,
+    pub max: f64,
+    pub period_s: f64,
+}
+
+/// Physical disturbances, and test instruments that perturb each agent's command u on the
+/// vehicle side (the agent never knows): they exist to check the paper's robustness claims.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Disturbance {
+    pub wind: Option<Wind>,
+    pub downwash: Option<Downwash>,
+    /// Rotate u about the agent's z axis by this angle (degrees).
+    pub command_rotation_deg: f64,
+    pub command_scale: Option<CommandScale>,
+    /// Clamp each axis of u to +-this (m/s): a saturation that changes u's direction.
+    pub command_axis_limit: Option<f64>,
+    /// Direct sensing: tilt every agent's frame by this angle (degrees) about a horizontal
+    /// axis of seeded random direction, for measurements and commands alike (a wrong
+    /// gravity estimate).
+    pub frame_tilt_deg: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -287,6 +570,10 @@ struct Raw {
     #[serde(default)]
     sensing: RawSensing,
     #[serde(default)]
+    mocap: Mocap,
+    #[serde(default)]
+    disturbance: RawDisturbance,
+    #[serde(default)]
     avoidance: RawAvoidance,
     #[serde(default)]
     clock: RawClock,
@@ -348,6 +635,18 @@ struct RawVehicle {
     model: VehicleModel,
     max_speed: f64,
     radius: f64,
+    #[serde(default = "d_tau")]
+    time_constant_s: f64,
+    #[serde(default = "d_accel")]
+    max_accel: f64,
+    #[serde(default = "d_substep")]
+    substep_hz: f64,
+    #[serde(default = "d_hover_after")]
+    hover_after_s: f64,
+    #[serde(default = "d_land_after")]
+    land_after_s: f64,
+    #[serde(default)]
+    quadrotor: Quadrotor,
 }
 
 #[derive(Deserialize)]
@@ -364,6 +663,22 @@ struct RawSensing {
     noise_std: f64,
     #[serde(default = "d_yaw")]
     yaw: RawYaw,
+    #[serde(default = "d_source")]
+    source: SensingSource,
+    #[serde(default = "d_frame")]
+    frame: SensingFrame,
+    #[serde(default)]
+    latency_s: f64,
+    #[serde(default)]
+    rate_hz: Option<f64>,
+    #[serde(default)]
+    dropout: f64,
+    #[serde(default)]
+    range_m: Option<f64>,
+    #[serde(default = "d_stale_body")]
+    stale_after_s: f64,
+    #[serde(default = "d_jump")]
+    max_jump_speed: f64,
 }
 
 impl Default for RawSensing {
@@ -371,8 +686,33 @@ impl Default for RawSensing {
         RawSensing {
             noise_std: 0.0,
             yaw: d_yaw(),
+            source: d_source(),
+            frame: d_frame(),
+            latency_s: 0.0,
+            rate_hz: None,
+            dropout: 0.0,
+            range_m: None,
+            stale_after_s: d_stale_body(),
+            max_jump_speed: d_jump(),
         }
     }
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawDisturbance {
+    #[serde(default)]
+    wind: Option<Wind>,
+    #[serde(default)]
+    downwash: Option<Downwash>,
+    #[serde(default)]
+    command_rotation_deg: f64,
+    #[serde(default)]
+    command_scale: Option<CommandScale>,
+    #[serde(default)]
+    command_axis_limit: Option<f64>,
+    #[serde(default)]
+    frame_tilt_deg: f64,
 }
 
 #[derive(Deserialize)]
@@ -482,6 +822,45 @@ fn d_min_sep() -> f64 {
 }
 fn d_model() -> VehicleModel {
     VehicleModel::Kinematic
+}
+fn d_tau() -> f64 {
+    0.25
+}
+fn d_accel() -> f64 {
+    2.0
+}
+fn d_substep() -> f64 {
+    1000.0
+}
+fn d_hover_after() -> f64 {
+    0.5
+}
+fn d_land_after() -> f64 {
+    2.0
+}
+fn d_source() -> SensingSource {
+    SensingSource::Direct
+}
+fn d_frame() -> SensingFrame {
+    SensingFrame::Level
+}
+fn d_stale_body() -> f64 {
+    0.1
+}
+fn d_jump() -> f64 {
+    5.0
+}
+fn d_gust_tau() -> f64 {
+    1.0
+}
+fn d_dw_force() -> f64 {
+    0.3
+}
+fn d_dw_radius() -> f64 {
+    0.15
+}
+fn d_dw_depth() -> f64 {
+    1.0
 }
 fn d_yaw() -> RawYaw {
     RawYaw::Name("random".into())
@@ -626,7 +1005,7 @@ impl Scenario {
             }
         };
 
-        let yaw = match raw.sensing.yaw {
+        let yaw = match &raw.sensing.yaw {
             RawYaw::Name(s) if s == "random" => Yaw::Random,
             RawYaw::Name(s) => {
                 return Err(ConfigError::new(
@@ -635,7 +1014,7 @@ impl Scenario {
                     format!("expected \"random\" or a number of degrees, got \"{s}\""),
                 ))
             }
-            RawYaw::Degrees(d) => Yaw::Fixed(finite(path, "sensing.yaw", d)?),
+            RawYaw::Degrees(d) => Yaw::Fixed(finite(path, "sensing.yaw", *d)?),
         };
 
         let rate_hz = pos("clock.rate_hz", raw.clock.rate_hz)?;
@@ -681,6 +1060,220 @@ impl Scenario {
             None => None,
         };
         let threshold = pos("converged_threshold", raw.converged_threshold)?;
+        let prob = |field: &str, v: f64| -> Result<f64, ConfigError> {
+            let v = finite(path, field, v)?;
+            if !(0.0..=1.0).contains(&v) {
+                return Err(ConfigError::new(
+                    path,
+                    Some(field),
+                    format!("must be a probability in [0, 1], got {v}"),
+                ));
+            }
+            Ok(v)
+        };
+        let err = |field: &str, msg: &str| Err(ConfigError::new(path, Some(field), msg));
+
+        // [vehicle]
+        let rv = &raw.vehicle;
+        let q = &rv.quadrotor;
+        for (field, v) in [
+            ("vehicle.quadrotor.mass", q.mass),
+            ("vehicle.quadrotor.arm", q.arm),
+            ("vehicle.quadrotor.inertia", q.inertia[0]),
+            ("vehicle.quadrotor.inertia", q.inertia[1]),
+            ("vehicle.quadrotor.inertia", q.inertia[2]),
+            ("vehicle.quadrotor.motor_time_constant_s", q.motor_time_constant_s),
+            ("vehicle.quadrotor.max_tilt_deg", q.max_tilt_deg),
+            ("vehicle.quadrotor.velocity_gain", q.velocity_gain),
+            ("vehicle.quadrotor.attitude_gain", q.attitude_gain),
+            ("vehicle.quadrotor.rate_gain", q.rate_gain),
+            ("vehicle.quadrotor.max_rate_dps", q.max_rate_dps),
+        ] {
+            pos(field, v)?;
+        }
+        for (field, v) in [
+            ("vehicle.quadrotor.yaw_torque_per_thrust", q.yaw_torque_per_thrust),
+            ("vehicle.quadrotor.drag", q.drag),
+            (
+                "vehicle.quadrotor.velocity_integral_gain",
+                q.velocity_integral_gain,
+            ),
+        ] {
+            nonneg(field, v)?;
+        }
+        if pos("vehicle.quadrotor.max_thrust", q.max_thrust)? <= q.mass * 9.81 {
+            return err(
+                "vehicle.quadrotor.max_thrust",
+                "must exceed the weight (mass * 9.81 N), or the vehicle cannot fly",
+            );
+        }
+        if q.max_tilt_deg >= 80.0 {
+            return err("vehicle.quadrotor.max_tilt_deg", "must be below 80 degrees");
+        }
+        let substep_hz = pos("vehicle.substep_hz", rv.substep_hz)?;
+        if substep_hz < rate_hz || substep_hz > 100_000.0 {
+            return err(
+                "vehicle.substep_hz",
+                "must be between clock.rate_hz and 100000 Hz",
+            );
+        }
+        let hover_after_s = pos("vehicle.hover_after_s", rv.hover_after_s)?;
+        if pos("vehicle.land_after_s", rv.land_after_s)? < hover_after_s {
+            return err("vehicle.land_after_s", "must be >= vehicle.hover_after_s");
+        }
+        let vehicle = Vehicle {
+            model: rv.model,
+            max_speed: pos("vehicle.max_speed", rv.max_speed)?,
+            radius: pos("vehicle.radius", rv.radius)?,
+            time_constant_s: pos("vehicle.time_constant_s", rv.time_constant_s)?,
+            max_accel: pos("vehicle.max_accel", rv.max_accel)?,
+            substep_hz,
+            hover_after_s,
+            land_after_s: rv.land_after_s,
+            quadrotor: q.clone(),
+        };
+
+        // [sensing]
+        let rs = &raw.sensing;
+        let opt_pos = |field: &str, v: Option<f64>| -> Result<Option<f64>, ConfigError> {
+            v.map(|v| pos(field, v)).transpose()
+        };
+        let sensing = Sensing {
+            noise_std: nonneg("sensing.noise_std", rs.noise_std)?,
+            yaw,
+            source: rs.source,
+            frame: rs.frame,
+            latency_s: nonneg("sensing.latency_s", rs.latency_s)?,
+            rate_hz: opt_pos("sensing.rate_hz", rs.rate_hz)?,
+            dropout: prob("sensing.dropout", rs.dropout)?,
+            range_m: opt_pos("sensing.range_m", rs.range_m)?,
+            stale_after_s: pos("sensing.stale_after_s", rs.stale_after_s)?,
+            max_jump_speed: pos("sensing.max_jump_speed", rs.max_jump_speed)?,
+        };
+        if sensing.source == SensingSource::Vicon {
+            // The sensing service must work unchanged on a real mocap feed, so it adds no
+            // synthetic noise or delay of its own: those belong to the (fake) mocap.
+            if sensing.noise_std > 0.0 {
+                return err(
+                    "sensing.noise_std",
+                    "applies to source = \"direct\" only; set mocap.noise_std for the fake Vicon",
+                );
+            }
+            if sensing.latency_s > 0.0 {
+                return err(
+                    "sensing.latency_s",
+                    "applies to source = \"direct\" only; set mocap.latency_s for the fake Vicon",
+                );
+            }
+            // The scripted sensing faults sit between the world's own sensing and the bus;
+            // with the Vicon the sensing is another process, and the mocap has its faults.
+            if let Some(k) = faults.iter().position(|f| !f.is_process_fault()) {
+                return Err(ConfigError::new(
+                    path,
+                    Some(&format!("faults[{k}].kind")),
+                    "sensing faults apply to sensing.source = \"direct\" only; with the Vicon use the [mocap] faults",
+                ));
+            }
+        }
+
+        // [mocap]
+        let m = raw.mocap;
+        if pos("mocap.rate_hz", m.rate_hz)? > 2000.0 {
+            return err("mocap.rate_hz", "must be at most 2000 Hz");
+        }
+        nonneg("mocap.latency_s", m.latency_s)?;
+        nonneg("mocap.jitter_s", m.jitter_s)?;
+        nonneg("mocap.noise_std", m.noise_std)?;
+        nonneg("mocap.rotation_noise_deg", m.rotation_noise_deg)?;
+        prob("mocap.drop_prob", m.drop_prob)?;
+        prob("mocap.outlier_prob", m.outlier_prob)?;
+        nonneg("mocap.outlier_m", m.outlier_m)?;
+        nonneg("mocap.occlusion_rate_hz", m.occlusion_rate_hz)?;
+        nonneg("mocap.occlusion_duration_s", m.occlusion_duration_s)?;
+        if m.body_prefix.is_empty()
+            || m.body_prefix.len() > 32
+            || !m
+                .body_prefix
+                .chars()
+                .all(|c| c.is_ascii_alphabetic() || c == '_' || c == '-')
+        {
+            return err(
+                "mocap.body_prefix",
+                "must be 1..=32 ASCII letters, '-' or '_' (names are prefix + number)",
+            );
+        }
+        for (i, o) in m.occlusions.iter().enumerate() {
+            if o.agent as usize >= n {
+                return Err(ConfigError::new(
+                    path,
+                    Some(&format!("mocap.occlusions[{i}].agent")),
+                    format!("no agent {} (the formation has {n})", o.agent),
+                ));
+            }
+            nonneg(&format!("mocap.occlusions[{i}].start_s"), o.start_s)?;
+            nonneg(&format!("mocap.occlusions[{i}].duration_s"), o.duration_s)?;
+        }
+        for (name, list) in [("stalls", &m.stalls), ("restarts", &m.restarts)] {
+            for (i, w) in list.iter().enumerate() {
+                nonneg(&format!("mocap.{name}[{i}].start_s"), w.start_s)?;
+                nonneg(&format!("mocap.{name}[{i}].duration_s"), w.duration_s)?;
+            }
+        }
+
+        // [disturbance]
+        let d = raw.disturbance;
+        if let Some(w) = &d.wind {
+            for k in 0..3 {
+                finite(path, "disturbance.wind.mean", w.mean[k])?;
+            }
+            nonneg("disturbance.wind.gust_std", w.gust_std)?;
+            pos("disturbance.wind.gust_tau_s", w.gust_tau_s)?;
+        }
+        if let Some(dw) = &d.downwash {
+            nonneg("disturbance.downwash.force_frac", dw.force_frac)?;
+            pos("disturbance.downwash.radius_m", dw.radius_m)?;
+            pos("disturbance.downwash.depth_m", dw.depth_m)?;
+        }
+        if vehicle.model == VehicleModel::Kinematic {
+            if d.wind.is_some() {
+                return err(
+                    "disturbance.wind",
+                    "is a force: it needs vehicle.model = \"first-order\" or \"quadrotor\"",
+                );
+            }
+            if d.downwash.is_some() {
+                return err(
+                    "disturbance.downwash",
+                    "is a force: it needs vehicle.model = \"first-order\" or \"quadrotor\"",
+                );
+            }
+        }
+        finite(path, "disturbance.command_rotation_deg", d.command_rotation_deg)?;
+        if let Some(c) = &d.command_scale {
+            pos("disturbance.command_scale.min", c.min)?;
+            pos("disturbance.command_scale.period_s", c.period_s)?;
+            if pos("disturbance.command_scale.max", c.max)? < c.min {
+                return err("disturbance.command_scale.max", "must be >= min");
+            }
+        }
+        let tilt = finite(path, "disturbance.frame_tilt_deg", d.frame_tilt_deg)?;
+        if !(0.0..90.0).contains(&tilt) {
+            return err("disturbance.frame_tilt_deg", "must be in [0, 90) degrees");
+        }
+        if tilt > 0.0 && sensing.source == SensingSource::Vicon {
+            return err(
+                "disturbance.frame_tilt_deg",
+                "applies to source = \"direct\" only; with the Vicon use frame = \"body\"",
+            );
+        }
+        let disturbance = Disturbance {
+            frame_tilt_deg: tilt,
+            command_axis_limit: opt_pos("disturbance.command_axis_limit", d.command_axis_limit)?,
+            wind: d.wind,
+            downwash: d.downwash,
+            command_rotation_deg: d.command_rotation_deg,
+            command_scale: d.command_scale,
+        };
 
         Ok(Scenario {
             path: path.to_path_buf(),
@@ -690,15 +1283,10 @@ impl Scenario {
             duration_s: pos("duration_s", raw.duration_s)?,
             seed: raw.seed,
             start,
-            vehicle: Vehicle {
-                model: raw.vehicle.model,
-                max_speed: pos("vehicle.max_speed", raw.vehicle.max_speed)?,
-                radius: pos("vehicle.radius", raw.vehicle.radius)?,
-            },
-            sensing: Sensing {
-                noise_std: nonneg("sensing.noise_std", raw.sensing.noise_std)?,
-                yaw,
-            },
+            vehicle,
+            sensing,
+            mocap: m,
+            disturbance,
             avoidance,
             clock: Clock {
                 mode: raw.clock.mode,

@@ -1,11 +1,12 @@
-//! One local mission: router (embedded in this process), world, N agents.
+//! One local mission: router (embedded in this process), world, N agents, and the sensing
+//! service when the scenario's sensing source is the (fake) Vicon.
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context};
-use skein_config::scenario::ClockMode;
+use skein_config::scenario::{ClockMode, SensingSource};
 use skein_config::Scenario;
 use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Phase, Summary, WorldState};
 
@@ -76,6 +77,22 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     }
     world_args.extend(common.iter().cloned());
     let mut world = Proc::spawn("world", &world_bin, &world_args, &[], &spec.run_dir)?;
+    // `source = "vicon"`: the world only publishes mocap frames; the sensing service turns
+    // them into measurements. It gets the same scenario, seed and clock as the world.
+    let mut sensing = None;
+    if spec.scenario.sensing.source == SensingSource::Vicon {
+        let mut args = world_args.clone();
+        if let Some(i) = args.iter().position(|a| a == "--out") {
+            args.drain(i..i + 2);
+        }
+        sensing = Some(Proc::spawn(
+            "sensing",
+            &binary("skein-sensing")?,
+            &args,
+            &[],
+            &spec.run_dir,
+        )?);
+    }
 
     let mut agents = Vec::with_capacity(n);
     let mut agent_args = Vec::with_capacity(n);
@@ -184,6 +201,9 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
 
     for a in &mut agents {
         a.stop(Duration::from_secs(3)).await;
+    }
+    if let Some(p) = &mut sensing {
+        p.stop(Duration::from_secs(3)).await;
     }
     let _ = router.close().await;
     if !world_status.success() {

@@ -156,6 +156,71 @@ impl Validate for WorldState {
     }
 }
 
+/// Most bodies one mocap frame may carry, and the longest body name.
+pub const MAX_BODIES: usize = 1024;
+pub const MAX_BODY_NAME: usize = 64;
+
+impl Validate for MocapFrame {
+    fn validate(&self) -> Result<(), String> {
+        if self.bodies.len() > MAX_BODIES {
+            return Err(format!("{} bodies exceeds {MAX_BODIES}", self.bodies.len()));
+        }
+        let mut names = BTreeSet::new();
+        for b in &self.bodies {
+            if b.name.is_empty() || b.name.len() > MAX_BODY_NAME {
+                return Err(format!(
+                    "body name of {} bytes (1..={MAX_BODY_NAME})",
+                    b.name.len()
+                ));
+            }
+            if !names.insert(b.name.as_str()) {
+                return Err(format!("body {:?} listed twice", b.name));
+            }
+            // An occluded body's numbers mean nothing (Vicon sends zeros); don't judge them.
+            if b.occluded {
+                continue;
+            }
+            check_vec("body position", &b.position)?;
+            let q = &b.quaternion;
+            if !q.iter().all(|x| x.is_finite()) {
+                return Err(format!("body {:?} quaternion has a non-finite component", b.name));
+            }
+            let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if !(0.9..=1.1).contains(&norm) {
+                return Err(format!("body {:?} quaternion has norm {norm:.3}, not ~1", b.name));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Validate for SimTick {
+    fn validate(&self) -> Result<(), String> {
+        if self.resend.len() > MAX_NEIGHBORS {
+            return Err(format!(
+                "{} agents to resend exceeds {MAX_NEIGHBORS}",
+                self.resend.len()
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for SensingTick {
+    fn validate(&self) -> Result<(), String> {
+        if self.measured.len() > MAX_NEIGHBORS {
+            return Err(format!("{} agents exceeds {MAX_NEIGHBORS}", self.measured.len()));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for SensingStatus {
+    fn validate(&self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
 impl Validate for AgentStatus {
     fn validate(&self) -> Result<(), String> {
         // Found by the decode_agent_status fuzz target: a NaN here used to pass.
@@ -259,5 +324,65 @@ mod tests {
             ..Default::default()
         };
         assert!(decode::<AgentStatus>(&encode(&st)).is_err());
+    }
+
+    fn frame() -> MocapFrame {
+        MocapFrame {
+            frame_number: 7,
+            timestamp_us: 70_000,
+            latency_us: 4000,
+            bodies: vec![
+                MocapBody {
+                    name: "cf1".into(),
+                    position: [0.1, 0.2, 0.7],
+                    quaternion: [0.0, 0.0, 0.0, 1.0],
+                    occluded: false,
+                },
+                MocapBody {
+                    name: "cf2".into(),
+                    position: [0.0; 3],
+                    quaternion: [0.0; 4],
+                    occluded: true,
+                },
+            ],
+        }
+    }
+
+    #[test]
+    fn mocap_frames_round_trip_and_are_checked() {
+        let f = frame();
+        assert_eq!(
+            decode::<MocapFrame>(&encode(&f)).unwrap(),
+            f,
+            "occluded zeros are fine"
+        );
+        let mut bad = frame();
+        bad.bodies[0].quaternion = [0.0, 0.0, 0.0, 2.0];
+        assert!(matches!(
+            decode::<MocapFrame>(&encode(&bad)),
+            Err(DecodeError::Invalid(_))
+        ));
+        let mut bad = frame();
+        bad.bodies[0].position[2] = f64::NAN;
+        assert!(matches!(
+            decode::<MocapFrame>(&encode(&bad)),
+            Err(DecodeError::Invalid(_))
+        ));
+        let mut bad = frame();
+        bad.bodies[1].name = "cf1".into();
+        assert!(matches!(
+            decode::<MocapFrame>(&encode(&bad)),
+            Err(DecodeError::Invalid(_))
+        ));
+        let mut bad = frame();
+        bad.bodies[1].name = String::new();
+        assert!(matches!(
+            decode::<MocapFrame>(&encode(&bad)),
+            Err(DecodeError::Invalid(_))
+        ));
+        let good = encode(&f);
+        for cut in 0..good.len() {
+            assert!(decode::<MocapFrame>(&good[..cut]).is_err());
+        }
     }
 }

@@ -9,6 +9,11 @@
 //! | `skein/v1/<swarm>/operator` | `skein` (operator) | world | [`OperatorCmd`](crate::OperatorCmd) |
 //! | `skein/v1/<swarm>/world/state` | world | observers, tests | [`WorldState`](crate::WorldState) |
 //! | `skein/v1/<swarm>/world/summary` | world (end of mission) | launcher | [`Summary`](crate::Summary) JSON |
+//! | `skein/v1/<swarm>/mocap/frame` | mocap bridge or the world's fake Vicon | sensing service | [`MocapFrame`](crate::MocapFrame) |
+//! | `skein/v1/<swarm>/world/tick` | world (lock-step, vicon source) | sensing service | [`SimTick`](crate::SimTick) |
+//! | `skein/v1/<swarm>/sensing/tick` | sensing service (lock-step) | world | [`SensingTick`](crate::SensingTick) |
+//! | `skein/v1/<swarm>/sensing/status` | sensing service | world, tools | [`SensingStatus`](crate::SensingStatus) |
+//! | `skein/v1/<swarm>/alive/sensing` | liveliness token of the sensing service | world | – |
 //!
 //! The version is a plain chunk (`v1`), not a verbatim `@v1` chunk, so that `skein/**`
 //! subscriptions and ACL rules match it.
@@ -89,6 +94,21 @@ impl Keys {
     pub fn summary(&self) -> String {
         format!("{}/world/summary", self.prefix)
     }
+    pub fn mocap_frame(&self) -> String {
+        format!("{}/mocap/frame", self.prefix)
+    }
+    pub fn world_tick(&self) -> String {
+        format!("{}/world/tick", self.prefix)
+    }
+    pub fn sensing_tick(&self) -> String {
+        format!("{}/sensing/tick", self.prefix)
+    }
+    pub fn sensing_status(&self) -> String {
+        format!("{}/sensing/status", self.prefix)
+    }
+    pub fn alive_sensing(&self) -> String {
+        format!("{}/alive/sensing", self.prefix)
+    }
 
     /// The agent id in a concrete `.../agent/<id>/...` or `.../alive/agent/<id>` key.
     pub fn agent_id_of(&self, key: &str) -> Option<u32> {
@@ -119,6 +139,8 @@ mod tests {
         assert_eq!(k.agent_id_of("skein/v1/demo/agent/012/cmd_vel"), None);
         assert_eq!(k.agent_id_of("skein/v1/demo/agent/x/cmd_vel"), None);
         assert_eq!(k.agent_id_of("skein/v1/other/agent/1/cmd_vel"), None);
+        assert_eq!(k.mocap_frame(), "skein/v1/demo/mocap/frame");
+        assert_eq!(k.agent_id_of(&k.alive_sensing()), None, "not an agent");
     }
 
     #[test]

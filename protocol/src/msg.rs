@@ -178,6 +178,23 @@ pub struct Summary {
     /// Payloads the world dropped instead of acting on them.
     #[serde(default)]
     pub dropped_commands: DropCounts,
+    /// Vehicle model flown ("kinematic", "first-order", "quadrotor").
+    #[serde(default)]
+    pub model: String,
+    /// Largest tilt of any vehicle during formation flight (degrees).
+    #[serde(default)]
+    pub max_tilt_deg: f64,
+    /// Times the command watchdog stopped a flying vehicle / vehicles it landed.
+    #[serde(default)]
+    pub watchdog_hovers: u64,
+    #[serde(default)]
+    pub watchdog_landings: u64,
+    /// The fake Vicon's counters (`sensing.source = "vicon"`).
+    #[serde(default)]
+    pub mocap: Option<MocapCounters>,
+    /// The sensing service's last status (`sensing.source = "vicon"`).
+    #[serde(default)]
+    pub sensing_service: Option<SensingStatus>,
 }
 
 /// What a receiver dropped, by class.
@@ -193,4 +210,111 @@ pub struct DropCounts {
     pub wrong_agent: u64,
     /// Operator messages that did not decode.
     pub operator: u64,
+}
+
+// ---- motion capture ---------------------------------------------------------------------
+
+/// One rigid body in a [`MocapFrame`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MocapBody {
+    /// Subject name as set up in the mocap software, e.g. `cf3` (a single-segment subject:
+    /// subject name = segment name).
+    pub name: String,
+    /// Position of the body origin in the mocap world frame (z up), **metres**.
+    pub position: [f64; 3],
+    /// Body-to-world orientation as a unit quaternion in **(x, y, z, w)** order, scalar
+    /// last (Vicon DataStream's `GetSegmentGlobalRotationQuaternion` order).
+    pub quaternion: [f64; 4],
+    /// The system did not see the body in this frame: `position` and `quaternion` mean
+    /// nothing (Vicon reports zeros). A bridge may also leave the body out instead.
+    pub occluded: bool,
+}
+
+/// One motion-capture frame with every tracked body, as a mocap bridge (Vicon DataStream,
+/// OptiTrack NatNet, libmotioncapture) outputs it. The fake Vicon in `skein-world`
+/// publishes exactly this, so the sensing service cannot tell it from a real bridge.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MocapFrame {
+    /// The mocap system's frame number: +1 per camera frame. A gap means frames were lost;
+    /// going backwards means the system restarted.
+    pub frame_number: u64,
+    /// Vendor timestamp of the capture (microseconds, vendor clock; restarts with it).
+    pub timestamp_us: u64,
+    /// Capture-to-output latency the system reports (like Vicon's `GetLatencyTotal`),
+    /// microseconds: the receiver back-dates the frame by this much.
+    pub latency_us: u32,
+    pub bodies: Vec<MocapBody>,
+}
+
+/// The fake Vicon's own counters (what it did to the stream), for tests and summaries.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct MocapCounters {
+    pub frames_captured: u64,
+    pub frames_published: u64,
+    /// Lost on purpose (`drop_prob`): gaps in frame numbers.
+    pub frames_dropped: u64,
+    /// Not published because the system was stalled or restarting.
+    pub frames_stalled: u64,
+    pub restarts: u64,
+    /// Body samples reported occluded (or left out).
+    pub occluded: u64,
+    /// Body samples replaced by an outlier jump.
+    pub outliers: u64,
+}
+
+// ---- lock-step through the sensing service ---------------------------------------------
+
+/// Lock-step only (world -> sensing service): every mocap frame due at step `step` has
+/// been published; produce that step's measurements. The world sends it again (same
+/// `step`) when an answer is missing; `resend` then names the agents whose measurement
+/// must go out again (empty: all of them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimTick {
+    pub step: u64,
+    /// Mission time of the step (ns).
+    pub t_ns: u64,
+    /// Frames the world published so far (all steps), so the service can tell it has
+    /// received all of them before it measures.
+    pub frames_total: u64,
+    pub resend: Vec<u32>,
+}
+
+/// Lock-step only (sensing service -> world): step `step`'s measurements are out, to
+/// these agents (each got one with `seq = step`); the world waits for their commands.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SensingTick {
+    pub step: u64,
+    pub measured: Vec<u32>,
+    /// The service's counters after this step (so the world's summary has them exactly).
+    pub status: SensingStatus,
+}
+
+/// The sensing service's counters: what it received from the mocap and what it refused to
+/// pass on. Published about once a second on `sensing/status` (and with every
+/// [`SensingTick`] in lock-step).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SensingStatus {
+    pub frames: u64,
+    /// Frames missing according to gaps in frame numbers.
+    pub frames_missed: u64,
+    /// Frame numbers went backwards: the mocap restarted (all tracks reset).
+    pub restarts: u64,
+    /// Frames whose payload did not decode or validate.
+    pub frames_malformed: u64,
+    /// Body samples that were occluded or absent.
+    pub occluded: u64,
+    /// Poses rejected as implausible jumps.
+    pub outliers: u64,
+    /// Bodies whose names map to no agent (ignored).
+    pub unknown_bodies: u64,
+    /// Neighbour measurements left out because the neighbour was stale or occluded.
+    pub stale_neighbors: u64,
+    /// Measurements not sent because the agent's own body was stale or occluded.
+    pub stale_agents: u64,
+    /// Neighbours left out because they were out of sensing range.
+    pub out_of_range: u64,
+    /// Neighbours left out by the configured dropout.
+    pub dropped_out: u64,
+    /// Measurements published.
+    pub measurements: u64,
 }

@@ -102,10 +102,12 @@ impl SensingFaults {
         self.stalls.iter().any(|w| w.contains(t_s))
     }
 
-    /// What reaches the bus at mission time `t_s`, agent by agent: `None` for nothing.
-    pub fn apply(&mut self, t_s: f64, sensing: Vec<Sensing>) -> Vec<Option<Sensing>> {
+    /// What reaches the bus at mission time `t_s`, agent by agent (`sensing[i]` is agent
+    /// i's measurement taken for this step, `None` when its sensor produced none now, e.g.
+    /// between two samples of a slower sensing rate): `None` for nothing.
+    pub fn apply(&mut self, t_s: f64, sensing: Vec<Option<Sensing>>) -> Vec<Option<Sensing>> {
         if self.is_empty() {
-            return sensing.into_iter().map(Some).collect();
+            return sensing;
         }
         let stalled = self.stalled(t_s);
         let delay = self
@@ -118,6 +120,10 @@ impl SensingFaults {
         let mut out = Vec::with_capacity(sensing.len());
         for (i, s) in sensing.into_iter().enumerate() {
             let h = &mut self.history[i];
+            let Some(s) = s else {
+                out.push(None);
+                continue;
+            };
             if self.depth > 0 {
                 h.push_back(s.clone());
                 while h.len() > self.depth + 1 {
@@ -201,7 +207,7 @@ mod tests {
         let mut sent = 0;
         for k in 0..1000u64 {
             let t = k as f64 * dt;
-            let out = f.apply(t, sensing(k));
+            let out = f.apply(t, sensing(k).into_iter().map(Some).collect());
             if (1.0..1.5).contains(&t) {
                 assert!(out.iter().all(Option::is_none), "stalled at {t}");
             }
@@ -224,7 +230,7 @@ mod tests {
         // Seeded: the same scenario loses the same messages.
         let mut g = SensingFaults::new(&sc, dt);
         for k in 0..1000u64 {
-            g.apply(k as f64 * dt, sensing(k));
+            g.apply(k as f64 * dt, sensing(k).into_iter().map(Some).collect());
         }
         assert_eq!(f.counters, g.counters);
     }

@@ -1,26 +1,40 @@
-//! The simulated world: vehicles, the sensing service, the mission sequence and the
-//! clock. The deterministic core ([`world::World`]) knows nothing about Zenoh; [`node`]
-//! wires it to the bus in lock-step or real-time mode.
+//! The simulated world: vehicles, sensing, a fake motion-capture system, the mission
+//! sequence and the clock. The deterministic core ([`world::World`]) knows nothing about
+//! Zenoh; [`node`] wires it to the bus in lock-step or real-time mode. The sensing service
+//! that turns mocap frames into measurements is a process of its own
+//! ([`sensing_node`], binary `skein-sensing`).
 //!
-//! - [`vehicle`]: vehicle models (kinematic for now) with the firmware-like command
-//!   watchdog.
-//! - [`sensing`]: what each agent's sensor reports: neighbours' relative positions in the
-//!   agent's own frame, with noise.
+//! - [`vehicle`]: vehicle models (kinematic, first-order, [`quadrotor`]).
+//! - [`firmware`]: take-off, landing and the command watchdog, vehicle-side.
+//! - [`disturbance`]: wind, downwash and the command perturbations used as test instruments.
+//! - [`frames`]: level and body frames from an attitude.
+//! - [`sensing`]: what an agent's sensor reports (range, dropout, noise), computed
+//!   directly by the world.
+//! - [`mocap`]: the fake Vicon, with its faults.
+//! - [`tracker`]: the sensing service's core: mocap frames in, trusted poses and
+//!   measurements out; [`sensing_node`]: its process.
 //! - [`metrics`]: formation error, separations, collisions.
 //! - [`world`]: the mission (take-off, formation, landing) stepped at a fixed rate.
-//! - [`node`]: the process around it.
 //! - [`nearby`]: other vehicles close to an agent, reported for its collision avoidance.
 //! - [`gridlock`]: swarm gridlock from ground truth.
 //! - [`faults`]: scripted sensing faults (stall, loss, latency).
 //! - [`intake`]: checking commands and operator messages, with drop counters.
+//! - [`node`]: the world process around it.
 
+pub mod disturbance;
 pub mod faults;
+pub mod firmware;
+pub mod frames;
 pub mod gridlock;
 pub mod intake;
 pub mod metrics;
+pub mod mocap;
 pub mod nearby;
 pub mod node;
+pub mod quadrotor;
 pub mod sensing;
+pub mod sensing_node;
+pub mod tracker;
 pub mod vehicle;
 pub mod world;
 

@@ -3,16 +3,18 @@
 //! capture system or an onboard range sensor sees them all). The agent uses them for
 //! avoidance only; the control law still uses only its graph neighbours.
 
+use nalgebra::Rotation3;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use skein_config::scenario::Avoidance;
-use skein_protocol::{Measurement, Sensing};
+use skein_protocol::Measurement;
 
-use crate::vehicle::Vehicle;
+use crate::frames::to_frame;
+use crate::sensing::Pose;
 
 /// The region in which other vehicles are reported: a superset of every avoidance mode's
 /// active region, with a margin for motion between two measurements.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NearbyRange {
     pub horizontal: f64,
     pub vertical: f64,
@@ -28,24 +30,31 @@ impl NearbyRange {
     }
 }
 
-/// Append to `s` every vehicle within `range` of agent `i` that `s` does not already list,
-/// in id order, with the same noise model as the graph measurements (drawn after them, so
-/// a seeded run repeats exactly).
+/// Append to `out` every vehicle `j < n` within `range` of `me` (agent `i`) that is not
+/// one of its sensing-graph `neighbors` (those are measured, or deliberately not: dropout,
+/// range or staleness must not be undone here, since the agent's law would use them), in
+/// id order, in the same frame and with the same noise as the
+/// graph measurements (drawn after them, so a seeded run repeats exactly). `pose_of(j)` is
+/// `None` for a vehicle that cannot be seen now (stale or occluded in the mocap): it is
+/// not reported, as a real sensor would not report it.
+#[allow(clippy::too_many_arguments)]
 pub fn add_nearby<R: Rng>(
-    s: &mut Sensing,
+    out: &mut Vec<Measurement>,
     i: usize,
-    vehicles: &[Vehicle],
+    neighbors: &[u32],
+    me: &Pose,
+    frame: &Rotation3<f64>,
+    n: usize,
+    mut pose_of: impl FnMut(u32) -> Option<Pose>,
     range: NearbyRange,
-    noise_std: f64,
+    noise: Option<&Normal<f64>>,
     rng: &mut R,
 ) {
-    let me = &vehicles[i];
-    let noise = (noise_std > 0.0).then(|| Normal::new(0.0, noise_std).expect("finite std"));
-    let listed = s.neighbors.len();
-    for (j, other) in vehicles.iter().enumerate() {
-        if j == i || s.neighbors[..listed].iter().any(|m| m.id as usize == j) {
+    for j in 0..n {
+        if j == i || neighbors.contains(&(j as u32)) {
             continue;
         }
+        let Some(other) = pose_of(j as u32) else { continue };
         let w = [
             other.pos[0] - me.pos[0],
             other.pos[1] - me.pos[1],
@@ -54,13 +63,13 @@ pub fn add_nearby<R: Rng>(
         if w[0].hypot(w[1]) >= range.horizontal || w[2].abs() >= range.vertical {
             continue;
         }
-        let mut rel = me.world_to_local(w);
-        if let Some(n) = &noise {
+        let mut rel = to_frame(frame, w);
+        if let Some(n) = noise {
             for r in &mut rel {
                 *r += n.sample(rng);
             }
         }
-        s.neighbors.push(Measurement { id: j as u32, rel });
+        out.push(Measurement { id: j as u32, rel });
     }
 }
 
@@ -68,35 +77,50 @@ pub fn add_nearby<R: Rng>(
 mod tests {
     use super::*;
     use rand::SeedableRng;
-    use skein_config::scenario::VehicleModel;
 
     #[test]
     fn adds_close_vehicles_once_in_own_frame() {
-        let v = |id, p| Vehicle::new(id, VehicleModel::Kinematic, p, std::f64::consts::FRAC_PI_2, 1.0);
-        let vehicles = vec![
-            v(0, [0.0, 0.0, 1.0]),
-            v(1, [0.5, 0.0, 1.0]), // graph neighbour, already listed
-            v(2, [0.0, 0.6, 1.2]), // close: added
-            v(3, [3.0, 0.0, 1.0]), // far
-            v(4, [0.1, 0.0, 3.0]), // far above
-        ];
-        let mut s = Sensing {
-            agent: 0,
-            seq: 0,
-            stamp_ns: 0,
-            neighbors: vec![Measurement {
-                id: 1,
-                rel: [0.0, -0.5, 0.0],
-            }],
+        use nalgebra::{UnitQuaternion, Vector3};
+        let yaw = std::f64::consts::FRAC_PI_2;
+        let pose = |p| Pose {
+            pos: p,
+            att: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
         };
+        let poses = [
+            pose([0.0, 0.0, 1.0]),
+            pose([0.5, 0.0, 1.0]),  // graph neighbour, already listed
+            pose([0.0, 0.6, 1.2]),  // close: added
+            pose([3.0, 0.0, 1.0]),  // far
+            pose([0.1, 0.0, 3.0]),  // far above
+            pose([0.0, -0.3, 1.0]), // close but not seen now (occluded): left out
+        ];
+        // Vehicle 1 is a graph neighbour (measured already, or dropped out on purpose);
+        // vehicle 3 a graph neighbour that is not listed now: neither is added.
+        let mut out = vec![Measurement {
+            id: 1,
+            rel: [0.0, -0.5, 0.0],
+        }];
         let range = NearbyRange {
             horizontal: 0.825,
             vertical: 1.05,
         };
+        let frame = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        add_nearby(&mut s, 0, &vehicles, range, 0.0, &mut rng);
-        assert_eq!(s.neighbors.len(), 2);
-        let m = s.neighbors[1];
+        let seen = |j: u32| (j != 5).then(|| poses[j as usize]);
+        add_nearby(
+            &mut out,
+            0,
+            &[1, 3],
+            &poses[0],
+            &frame,
+            poses.len(),
+            seen,
+            range,
+            None,
+            &mut rng,
+        );
+        assert_eq!(out.len(), 2);
+        let m = out[1];
         assert_eq!(m.id, 2);
         // Agent 0 faces +y: vehicle 2, 0.6 m along +y, is straight ahead.
         assert!((m.rel[0] - 0.6).abs() < 1e-12 && m.rel[1].abs() < 1e-12 && (m.rel[2] - 0.2).abs() < 1e-12);

@@ -1,5 +1,17 @@
-//! The world process on the bus: publishes every agent's measurement, collects their
+//! The world process on the bus: publishes what the agents' sensors see (their
+//! measurements directly, or mocap frames for the sensing service), collects their
 //! commands, and advances the simulation in lock-step or real time.
+//!
+//! Lock-step, one step k:
+//! - direct: publish measurement k to each agent measured now, wait for their commands
+//!   with `seq = k`;
+//! - vicon: publish the mocap frames due by step k, then a [`SimTick`] k; the sensing
+//!   service answers with a [`SensingTick`] k naming the agents it measured (`seq = k`);
+//!   wait for those agents' commands.
+//!
+//! Then advance. A missing answer is chased by re-sending (measurements, or the tick) every
+//! [`RESEND_AFTER`], up to the step deadline. Nothing depends on wall-clock timing, so a
+//! seeded run repeats exactly.
 
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -8,7 +20,9 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context};
 use skein_bus::zenoh;
 use skein_config::scenario::ClockMode;
-use skein_protocol::{cmd_flags, encode, CmdVel, Keys, OperatorCmd, Phase, Summary};
+use skein_protocol::{
+    cmd_flags, decode, encode, CmdVel, Keys, OperatorCmd, Phase, SensingStatus, SensingTick, SimTick, Summary,
+};
 use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 
@@ -21,7 +35,7 @@ pub struct WorldNode {
     pub bus: skein_bus::BusArgs,
     /// Where `summary.json` goes (the run directory).
     pub out_dir: Option<PathBuf>,
-    /// How long to wait for every agent to come alive before starting.
+    /// How long to wait for every agent (and the sensing service) to come alive.
     pub wait_agents: Duration,
 }
 
@@ -34,6 +48,9 @@ const RESEND_AFTER: Duration = Duration::from_millis(25);
 enum Event {
     Cmd(CmdVel),
     Alive(u32, bool),
+    SensingAlive(bool),
+    SensingTick(SensingTick),
+    SensingStatus(SensingStatus),
     Operator(OperatorCmd),
 }
 
@@ -42,6 +59,7 @@ impl WorldNode {
         let keys = Keys::new(&self.bus.swarm)?;
         let session = self.bus.open().await?;
         let n = self.world.n();
+        let vicon = self.world.uses_mocap();
         let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
 
         // Commands from every agent: the key names the sender, and a command whose body
@@ -71,13 +89,16 @@ impl WorldNode {
             .map_err(|e| anyhow!("subscribe to commands: {e}"))?;
         let ltx = tx.clone();
         let lkeys = keys.clone();
+        let sensing_alive_key = keys.alive_sensing();
         let _alive_sub = session
             .liveliness()
-            .declare_subscriber(keys.alive_all())
+            .declare_subscriber(format!("{}/alive/**", keys.prefix()))
             .history(true)
             .callback(move |sample| {
-                if let Some(id) = lkeys.agent_id_of(sample.key_expr().as_str()) {
-                    let alive = sample.kind() == zenoh::sample::SampleKind::Put;
+                let alive = sample.kind() == zenoh::sample::SampleKind::Put;
+                if sample.key_expr().as_str() == sensing_alive_key {
+                    let _ = ltx.send(Event::SensingAlive(alive));
+                } else if let Some(id) = lkeys.agent_id_of(sample.key_expr().as_str()) {
                     let _ = ltx.send(Event::Alive(id, alive));
                 }
             })
@@ -97,38 +118,81 @@ impl WorldNode {
             )
             .await
             .map_err(|e| anyhow!("subscribe to operator: {e}"))?;
+        let stx = tx.clone();
+        let _stick_sub = session
+            .declare_subscriber(keys.sensing_tick())
+            .callback(
+                move |sample| match decode::<SensingTick>(&sample.payload().to_bytes()) {
+                    Ok(t) => {
+                        let _ = stx.send(Event::SensingTick(t));
+                    }
+                    Err(e) => tracing::warn!("dropped sensing tick: {e}"),
+                },
+            )
+            .await
+            .map_err(|e| anyhow!("subscribe to sensing ticks: {e}"))?;
+        let sstx = tx.clone();
+        let _sstatus_sub = session
+            .declare_subscriber(keys.sensing_status())
+            .callback(move |sample| {
+                if let Ok(s) = decode::<SensingStatus>(&sample.payload().to_bytes()) {
+                    let _ = sstx.send(Event::SensingStatus(s));
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("subscribe to sensing status: {e}"))?;
         drop(tx);
 
-        // Real time: a late measurement is useless, drop it under congestion. Lock-step: the
-        // next step waits for this one anyway, so make the router queue it rather than drop.
-        let sensing_cc = match self.world.scenario().clock.mode {
+        // Real time: a late measurement (or frame) is useless, drop it under congestion.
+        // Lock-step: the next step waits for this one anyway, so make the router queue it
+        // rather than drop.
+        let mode = self.world.scenario().clock.mode;
+        let cc = match mode {
             ClockMode::Realtime => CongestionControl::Drop,
             ClockMode::Lockstep => CongestionControl::Block,
         };
         let mut sensing_pubs = Vec::with_capacity(n);
-        for i in 0..n as u32 {
-            sensing_pubs.push(
-                session
-                    .declare_publisher(keys.sensing(i))
-                    .congestion_control(sensing_cc)
-                    .priority(Priority::RealTime)
-                    .express(true)
-                    .await
-                    .map_err(|e| anyhow!("declare sensing publisher: {e}"))?,
-            );
+        if !vicon {
+            for i in 0..n as u32 {
+                sensing_pubs.push(
+                    session
+                        .declare_publisher(keys.sensing(i))
+                        .congestion_control(cc)
+                        .priority(Priority::RealTime)
+                        .express(true)
+                        .await
+                        .map_err(|e| anyhow!("declare sensing publisher: {e}"))?,
+                );
+            }
         }
+        // Frames and ticks share one priority, so a tick never overtakes its frames.
+        let frame_pub = session
+            .declare_publisher(keys.mocap_frame())
+            .congestion_control(cc)
+            .priority(Priority::RealTime)
+            .express(true)
+            .await
+            .map_err(|e| anyhow!("declare mocap publisher: {e}"))?;
+        let tick_pub = session
+            .declare_publisher(keys.world_tick())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .await
+            .map_err(|e| anyhow!("declare tick publisher: {e}"))?;
         let state_pub = session
             .declare_publisher(keys.world_state())
             .congestion_control(CongestionControl::Drop)
             .await
             .map_err(|e| anyhow!("declare state publisher: {e}"))?;
 
-        // Wait for every agent before take-off: a vehicle without its controller stays on
-        // the ground.
+        // Wait for every agent (and the sensing service) before take-off: a vehicle
+        // without its controller stays on the ground.
         let mut alive = BTreeSet::new();
+        let mut sensing_alive = false;
         let deadline = Instant::now() + self.wait_agents;
-        tracing::info!(agents = n, "waiting for agents");
-        while alive.len() < n {
+        tracing::info!(agents = n, vicon, "waiting for agents");
+        while alive.len() < n || (vicon && !sensing_alive) {
             let left = deadline.saturating_duration_since(Instant::now());
             match tokio::time::timeout(left, rx.recv()).await {
                 Ok(Some(Event::Alive(id, true))) if (id as usize) < n => {
@@ -137,34 +201,55 @@ impl WorldNode {
                 Ok(Some(Event::Alive(id, false))) => {
                     alive.remove(&id);
                 }
+                Ok(Some(Event::SensingAlive(a))) => sensing_alive = a,
                 Ok(Some(_)) => {}
                 Ok(None) => return Err(anyhow!("session closed while waiting for agents")),
                 Err(_) => {
-                    let missing: Vec<String> = (0..n as u32)
+                    let mut missing: Vec<String> = (0..n as u32)
                         .filter(|i| !alive.contains(i))
-                        .map(|i| i.to_string())
+                        .map(|i| format!("agent {i}"))
                         .collect();
+                    if vicon && !sensing_alive {
+                        missing.push("the sensing service (skein-sensing)".into());
+                    }
                     return Err(anyhow!(
-                        "agents {} did not come alive within {:.0} s",
+                        "{} did not come alive within {:.0} s",
                         missing.join(", "),
                         self.wait_agents.as_secs_f64()
                     ));
                 }
             }
         }
-        // Liveliness says the agent process is up; its sensing subscription may still be on
-        // its way to us. Start only when every sensing key has a subscriber, so step 0 is
-        // not lost.
-        for (i, p) in sensing_pubs.iter().enumerate() {
+        // Liveliness says a process is up; its subscriptions may still be on their way.
+        // Start only when every key we publish for it has a subscriber, so step 0 is not
+        // lost. (With the vicon source the sensing service does this for the agents.)
+        let mut must_match: Vec<(&zenoh::pubsub::Publisher<'_>, String)> = sensing_pubs
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                (
+                    p,
+                    format!("agent {i} is alive but not subscribed to its sensing key"),
+                )
+            })
+            .collect();
+        if vicon {
+            must_match.push((
+                &frame_pub,
+                "the sensing service is not subscribed to mocap frames".into(),
+            ));
+            if mode == ClockMode::Lockstep {
+                must_match.push((&tick_pub, "the sensing service is not subscribed to ticks".into()));
+            }
+        }
+        for (p, what) in must_match {
             loop {
                 let matched = p.matching_status().await.map(|m| m.matching()).unwrap_or(false);
                 if matched {
                     break;
                 }
                 if Instant::now() > deadline {
-                    return Err(anyhow!(
-                        "agent {i} is alive but not subscribed to its sensing key"
-                    ));
+                    return Err(anyhow!("{what}"));
                 }
                 tokio::time::sleep(Duration::from_millis(5)).await;
             }
@@ -172,7 +257,6 @@ impl WorldNode {
         tracing::info!("all {n} agents alive; mission starts");
 
         let wall0 = Instant::now();
-        let mode = self.world.scenario().clock.mode;
         let step_timeout = Duration::from_secs_f64(self.world.scenario().clock.step_timeout_s);
         let period = Duration::from_secs_f64(self.world.dt);
         let mut ticker = tokio::time::interval(period);
@@ -181,11 +265,9 @@ impl WorldNode {
         tokio::pin!(shutdown);
         let mut answered = vec![false; n];
         let mut faults = SensingFaults::new(self.world.scenario(), self.world.dt);
-        // The sequence number each agent's answer must echo this step (None: nothing was
-        // delivered to it, so nothing is waited for).
-        let mut expect: Vec<Option<u64>> = vec![None; n];
         let mut last_phase = Phase::Waiting;
         let mut resent = 0u64;
+        let mut frames_total = 0u64;
 
         while !self.world.done() {
             if mode == ClockMode::Realtime {
@@ -215,49 +297,96 @@ impl WorldNode {
                 }
                 continue;
             }
-            // 1. Publish step k's measurements (through the scripted sensing faults).
             let k = self.world.step;
             let t_s = self.world.t_s();
-            if faults.stalled(t_s) && mode == ClockMode::Lockstep {
+            let t_ns = self.world.t_ns();
+            let paced = faults.stalled(t_s) && mode == ClockMode::Lockstep;
+            if paced {
                 // A stall is a wall-clock event for the agents (their staleness limit is in
                 // seconds): pace the world in real time while it lasts.
                 tokio::time::sleep(period).await;
             }
-            let sensing: Vec<Option<Vec<u8>>> = faults
-                .apply(t_s, self.world.sense_all())
-                .into_iter()
-                .enumerate()
-                .map(|(i, s)| {
-                    expect[i] = s.as_ref().map(|s| s.seq);
-                    s.as_ref().map(encode)
-                })
-                .collect();
-            for (p, s) in sensing_pubs.iter().zip(&sensing) {
-                let Some(s) = s else { continue };
-                if let Err(e) = p.put(s.as_slice()).await {
-                    tracing::warn!("publish sensing: {e}");
+            // 1. Publish step k's sensor data. `expect[i]`: the sequence number agent i's
+            // answer must echo (`None`: nothing was delivered to it, so nothing is waited
+            // for); `expect` itself is `None` while not known yet (vicon: the sensing
+            // service has not said whom it measured).
+            let mut sensing: Vec<Option<Vec<u8>>> = vec![None; n];
+            let mut expect: Option<Vec<Option<u64>>> = None;
+            if vicon {
+                for f in self.world.mocap_frames() {
+                    frames_total += 1;
+                    if let Err(e) = frame_pub.put(encode(&f)).await {
+                        tracing::warn!("publish mocap frame: {e}");
+                    }
+                }
+            } else {
+                // Direct sensing, then the scripted sensing faults between it and the bus.
+                let mut taken: Vec<Option<skein_protocol::Sensing>> = vec![None; n];
+                for s in self.world.sense() {
+                    let i = s.agent as usize;
+                    taken[i] = Some(s);
+                }
+                let delivered = faults.apply(t_s, taken);
+                expect = Some(delivered.iter().map(|s| s.as_ref().map(|s| s.seq)).collect());
+                for (i, s) in delivered.iter().enumerate() {
+                    sensing[i] = s.as_ref().map(encode);
+                }
+                for (p, s) in sensing_pubs.iter().zip(&sensing) {
+                    if let Some(s) = s {
+                        if let Err(e) = p.put(s.as_slice()).await {
+                            tracing::warn!("publish sensing: {e}");
+                        }
+                    }
                 }
             }
+            let tick = |resend: Vec<u32>| {
+                encode(&SimTick {
+                    step: k,
+                    t_ns,
+                    frames_total,
+                    resend,
+                })
+            };
+            let lockstep_vicon = vicon && mode == ClockMode::Lockstep;
+            if lockstep_vicon && sensing_alive {
+                let _ = tick_pub.put(tick(Vec::new())).await;
+            }
             let mut last_send = Instant::now();
-            // 2. Collect commands. Lock-step: until every live agent answered step k (or
-            // the deadline). Real time: whatever has arrived; the latest command wins.
+            // 2. Collect commands. Lock-step: until every live agent measured at step k
+            // answered (or the deadline). Real time: whatever has arrived; the latest
+            // command wins.
             answered.iter_mut().for_each(|a| *a = false);
             let step_deadline = Instant::now() + step_timeout;
             loop {
-                let waiting = |i: usize| alive.contains(&(i as u32)) && expect[i].is_some() && !answered[i];
+                let owes = |i: usize, exp: &Option<Vec<Option<u64>>>| {
+                    exp.as_ref().is_some_and(|e| e[i].is_some())
+                        && alive.contains(&(i as u32))
+                        && !answered[i]
+                };
                 let pending = match mode {
-                    ClockMode::Lockstep => (0..n).any(waiting),
+                    ClockMode::Lockstep => {
+                        (lockstep_vicon && sensing_alive && expect.is_none())
+                            || (0..n).any(|i| owes(i, &expect))
+                    }
                     ClockMode::Realtime => false,
                 };
                 if pending && last_send.elapsed() >= RESEND_AFTER {
-                    // A measurement or its answer was lost: send the same bytes again (the
-                    // agent answers a repeat with the command it already computed).
+                    // A message or its answer was lost: send the same bytes again (an
+                    // agent answers a repeat with the command it already computed; the
+                    // sensing service re-sends a repeated tick's measurements).
                     last_send = Instant::now();
-                    for i in (0..n).filter(|&i| waiting(i)) {
-                        resent += 1;
-                        tracing::debug!(step = k, agent = i, "re-sending measurement");
-                        if let Some(s) = &sensing[i] {
-                            let _ = sensing_pubs[i].put(s.as_slice()).await;
+                    let owed: Vec<u32> = (0..n).filter(|&i| owes(i, &expect)).map(|i| i as u32).collect();
+                    resent += 1;
+                    if lockstep_vicon {
+                        tracing::debug!(step = k, ?owed, "re-sending tick");
+                        let resend = if expect.is_none() { Vec::new() } else { owed };
+                        let _ = tick_pub.put(tick(resend)).await;
+                    } else {
+                        for i in owed {
+                            tracing::debug!(step = k, agent = i, "re-sending measurement");
+                            if let Some(bytes) = &sensing[i as usize] {
+                                let _ = sensing_pubs[i as usize].put(bytes.as_slice()).await;
+                            }
                         }
                     }
                 }
@@ -283,21 +412,64 @@ impl WorldNode {
                 match ev {
                     Event::Cmd(c) => {
                         let stale = c.flags & cmd_flags::STALE != 0;
-                        let for_this_step = Some(c.seq) == expect[c.agent as usize] && !stale;
+                        let owed = expect
+                            .as_ref()
+                            .and_then(|e| e.get(c.agent as usize).copied().flatten());
+                        let for_this_step = Some(c.seq) == owed && !stale;
                         match mode {
                             // In lock-step only the answer to step k counts; anything else is
-                            // a leftover from an earlier step. A stale-watchdog command (the
-                            // agent lost its measurements) is applied but answers nothing.
+                            // a leftover from an earlier step.
                             ClockMode::Lockstep if for_this_step => {
-                                answered[c.agent as usize] = true;
-                                self.world.command(&c);
+                                if !answered[c.agent as usize] {
+                                    answered[c.agent as usize] = true;
+                                    self.world.command(&c);
+                                }
                             }
-                            ClockMode::Lockstep if stale => {
+                            // A stale-watchdog command (the agent lost its measurements for
+                            // 0.2 s of *wall* time) answers nothing. In lock-step the wall
+                            // clock means nothing, except while a scripted sensing stall
+                            // paces the world in real time: only then is the verdict acted
+                            // on. Acting on it at other times would make a run depend on
+                            // the machine's load (a silent agent's vehicle is handled by the
+                            // firmware watchdog, on simulated time).
+                            ClockMode::Lockstep if stale && paced => {
                                 self.world.command(&c);
                             }
                             ClockMode::Lockstep => {}
                             ClockMode::Realtime => {
                                 self.world.command(&c);
+                            }
+                        }
+                    }
+                    Event::SensingTick(t) => {
+                        if t.step == k && expect.is_none() && mode == ClockMode::Lockstep {
+                            // The sensing service measured these agents for step k: each
+                            // measurement carries seq = k.
+                            let mut e = vec![None; n];
+                            for &a in &t.measured {
+                                if let Some(x) = e.get_mut(a as usize) {
+                                    *x = Some(k);
+                                }
+                            }
+                            expect = Some(e);
+                            self.world.note_sensing_status(t.status);
+                        }
+                    }
+                    Event::SensingStatus(s) => {
+                        // Lock-step takes the counters from the ticks, exactly per step.
+                        if mode == ClockMode::Realtime {
+                            self.world.note_sensing_status(s);
+                        }
+                    }
+                    Event::SensingAlive(a) => {
+                        if a != sensing_alive {
+                            sensing_alive = a;
+                            if a {
+                                tracing::info!("sensing service alive again");
+                            } else {
+                                tracing::warn!(
+                                    "sensing service lost (liveliness): vehicles get no measurements"
+                                );
                             }
                         }
                     }
@@ -327,7 +499,7 @@ impl WorldNode {
         }
 
         if resent > 0 {
-            tracing::warn!(resent, "measurements re-sent after a lost message");
+            tracing::warn!(resent, "messages re-sent after a lost message");
         }
         let mut summary = self.world.summary(wall0.elapsed().as_secs_f64());
         summary.faults = self

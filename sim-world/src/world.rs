@@ -1,25 +1,31 @@
-//! The deterministic world: vehicles, the mission sequence and the metrics, stepped at a
-//! fixed `dt`. Given the same scenario (seed included) and the same commands, it produces
-//! the same trajectory bit for bit; lock-step mode relies on that.
+//! The deterministic world: vehicles with their firmware, sensing (direct, or the fake
+//! Vicon), disturbances, the mission sequence and the metrics, stepped at a fixed `dt`
+//! with a fixed number of integration substeps per step. Given the same scenario (seed
+//! included) and the same commands, it produces the same trajectory bit for bit;
+//! lock-step mode relies on that.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use skein_config::scenario::{Start, Yaw};
+use skein_config::scenario::{SensingSource, Start, VehicleModel, Yaw};
 use skein_config::Scenario;
 use skein_protocol::{
-    cmd_flags, vehicle_flags, CmdVel, OperatorAction, Phase, Sensing, Summary, VehicleState, WorldState,
+    cmd_flags, vehicle_flags, CmdVel, MocapFrame, OperatorAction, Phase, Sensing, SensingStatus, Summary,
+    VehicleState, WorldState,
 };
 
+use crate::disturbance::{downwash, perturb_command, WindField};
+use crate::firmware::{Firmware, FlightMode};
+use crate::frames::{frame_rotation, to_world};
 use crate::gridlock::GridlockWatch;
 use crate::metrics::{formation_error, Separation};
-use crate::nearby::{add_nearby, NearbyRange};
-use crate::sensing::SensingModel;
-use crate::vehicle::{Vehicle, COMMAND_TIMEOUT_S};
+use crate::mocap::FakeVicon;
+use crate::nearby::NearbyRange;
+use crate::sensing::DirectSensing;
+use crate::vehicle::{Env, Vehicle};
 
 /// The latest command a vehicle received, with the mission time it arrived.
 #[derive(Debug, Clone, Copy)]
 struct Held {
-    vel_local: [f64; 3],
     flags: u8,
     t_s: f64,
 }
@@ -28,10 +34,14 @@ pub struct World {
     scenario: Scenario,
     pub dt: f64,
     pub step: u64,
+    substeps: usize,
     phase: Phase,
     vehicles: Vec<Vehicle>,
+    firmware: Vec<Firmware>,
     held: Vec<Option<Held>>,
-    sensing: SensingModel,
+    direct: Option<DirectSensing>,
+    vicon: Option<FakeVicon>,
+    wind: Option<WindField>,
     rng: ChaCha8Rng,
     separation: Separation,
     formation_start_s: f64,
@@ -41,9 +51,9 @@ pub struct World {
     end_reason: Option<String>,
     estop: bool,
     late_steps: u64,
-    /// Other vehicles reported to each agent for its collision avoidance.
-    nearby: Option<NearbyRange>,
     gridlock: GridlockWatch,
+    max_tilt: f64,
+    sensing_status: Option<SensingStatus>,
 }
 
 /// Why start positions could not be drawn.
@@ -63,17 +73,24 @@ impl World {
             })
             .collect();
         let vehicles: Vec<Vehicle> = (0..n)
-            .map(|i| {
-                Vehicle::new(
-                    i as u32,
-                    scenario.vehicle.model,
-                    starts[i],
-                    yaws[i],
-                    scenario.vehicle.max_speed,
+            .map(|i| Vehicle::new(i as u32, &scenario.vehicle, starts[i], yaws[i]))
+            .collect();
+        let deadbeat = scenario.vehicle.model == VehicleModel::Kinematic;
+        let mut firmware: Vec<Firmware> = vehicles
+            .iter()
+            .map(|v| {
+                Firmware::new(
+                    scenario.vehicle.hover_after_s,
+                    scenario.vehicle.land_after_s,
+                    deadbeat,
+                    v.pos,
                 )
             })
             .collect();
-        let neighbors = (0..n)
+        for (f, v) in firmware.iter_mut().zip(&vehicles) {
+            f.take_off(v.pos, scenario.mission.takeoff_height);
+        }
+        let neighbors: Vec<Vec<u32>> = (0..n)
             .map(|i| {
                 scenario
                     .formation
@@ -83,23 +100,46 @@ impl World {
                     .collect()
             })
             .collect();
-        let sensing = SensingModel::new(neighbors, scenario.sensing.noise_std);
+        let dt = 1.0 / scenario.clock.rate_hz;
+        let (direct, vicon) = match scenario.sensing.source {
+            SensingSource::Direct => {
+                let mut d = DirectSensing::new(neighbors, &scenario.sensing, dt);
+                d.nearby = NearbyRange::for_avoidance(&scenario.avoidance);
+                d.tilts = frame_tilts(n, scenario.disturbance.frame_tilt_deg, scenario.seed);
+                (Some(d), None)
+            }
+            SensingSource::Vicon => {
+                let mut v = FakeVicon::new(&scenario.mocap, n, scenario.seed);
+                v.capture(0.0, &vehicles);
+                (None, Some(v))
+            }
+        };
+        let wind = scenario
+            .disturbance
+            .wind
+            .as_ref()
+            .map(|w| WindField::new(w, scenario.seed));
         let mut separation = Separation::new(n, scenario.vehicle.radius);
         let pos: Vec<[f64; 3]> = vehicles.iter().map(|v| v.pos).collect();
         separation.update(&pos);
         let last_error = formation_error(&pos, &scenario.formation.points);
-        let nearby = NearbyRange::for_avoidance(&scenario.avoidance);
         let gridlock = GridlockWatch::new(scenario.avoidance.gridlock_after_s);
+        let substeps = (scenario.vehicle.substep_hz / scenario.clock.rate_hz - 1e-9)
+            .ceil()
+            .max(1.0) as usize;
         Ok(World {
-            nearby,
+            dt,
+            substeps,
             gridlock,
-            dt: 1.0 / scenario.clock.rate_hz,
             scenario,
             step: 0,
             phase: Phase::TakeOff,
             vehicles,
+            firmware,
             held: vec![None; n],
-            sensing,
+            direct,
+            vicon,
+            wind,
             rng,
             separation,
             formation_start_s: 0.0,
@@ -109,6 +149,8 @@ impl World {
             end_reason: None,
             estop: false,
             late_steps: 0,
+            max_tilt: 0.0,
+            sensing_status: None,
         })
     }
 
@@ -136,41 +178,80 @@ impl World {
     pub fn positions(&self) -> Vec<[f64; 3]> {
         self.vehicles.iter().map(|v| v.pos).collect()
     }
+    pub fn vehicles(&self) -> &[Vehicle] {
+        &self.vehicles
+    }
+    pub fn flight_mode(&self, i: usize) -> FlightMode {
+        self.firmware[i].mode
+    }
     pub fn note_late_step(&mut self) {
         self.late_steps += 1;
     }
+    pub fn uses_mocap(&self) -> bool {
+        self.vicon.is_some()
+    }
+    /// The sensing service's latest counters, for the summary.
+    pub fn note_sensing_status(&mut self, s: SensingStatus) {
+        self.sensing_status = Some(s);
+    }
 
-    /// Every agent's measurement for the current step (seq = step).
-    pub fn sense_all(&mut self) -> Vec<Sensing> {
-        let (step, t) = (self.step, self.t_ns());
-        let mut out: Vec<Sensing> = (0..self.n())
-            .map(|i| self.sensing.measure(i, &self.vehicles, step, t, &mut self.rng))
-            .collect();
-        if let Some(range) = self.nearby {
-            for (i, s) in out.iter_mut().enumerate() {
-                add_nearby(
-                    s,
-                    i,
-                    &self.vehicles,
-                    range,
-                    self.scenario.sensing.noise_std,
-                    &mut self.rng,
-                );
-            }
+    /// Direct sensing: the measurements to deliver at the current step (seq = step), for
+    /// the agents that get one now. Empty with the vicon source.
+    pub fn sense(&mut self) -> Vec<Sensing> {
+        let (step, t) = (self.step, self.t_s());
+        match &mut self.direct {
+            Some(d) => d.step(step, t, &self.vehicles, &mut self.rng),
+            None => Vec::new(),
         }
-        out
+    }
+
+    /// Vicon source: the mocap frames that leave the fake Vicon by the current step.
+    pub fn mocap_frames(&mut self) -> Vec<MocapFrame> {
+        let t = self.t_s();
+        match &mut self.vicon {
+            Some(v) => v.due(t),
+            None => Vec::new(),
+        }
     }
 
     /// Hand a command to its vehicle. Returns false if it was not for a known vehicle.
+    /// The command is in the agent's frame (level or body, as its measurements were): the
+    /// vehicle rotates it into the world with its attitude now, after the test
+    /// instruments of `[disturbance]` had their say.
     pub fn command(&mut self, cmd: &CmdVel) -> bool {
-        let Some(slot) = self.held.get_mut(cmd.agent as usize) else {
+        let i = cmd.agent as usize;
+        if i >= self.vehicles.len() {
             return false;
-        };
-        *slot = Some(Held {
-            vel_local: cmd.vel,
+        }
+        let t = self.t_s();
+        self.held[i] = Some(Held {
             flags: cmd.flags,
-            t_s: self.step as f64 * self.dt,
+            t_s: t,
         });
+        // A stale agent asks to stay where it is.
+        let u = if cmd.flags & cmd_flags::STALE != 0 {
+            [0.0; 3]
+        } else {
+            perturb_command(&self.scenario.disturbance, cmd.vel, t)
+        };
+        let r = match &self.direct {
+            Some(d) => d.frame_of(i, &self.vehicles[i]),
+            None => frame_rotation(&self.vehicles[i].att, self.scenario.sensing.frame),
+        };
+        let f = &mut self.firmware[i];
+        if f.mode == FlightMode::Landed
+            && f.watchdog_landed
+            && self.phase == Phase::Formation
+            && cmd.flags & cmd_flags::STALE == 0
+        {
+            // The watchdog landed this vehicle because its agent went silent; the agent is
+            // back (a restarted process) and flying again. Like a restarted Crazyflie
+            // script, take off to the mission height first, then hand over (see
+            // `advance`).
+            f.take_off(self.vehicles[i].pos, self.scenario.mission.takeoff_height);
+            f.rejoins += 1;
+        }
+        f.command(t, to_world(&r, u));
         true
     }
 
@@ -195,44 +276,85 @@ impl World {
             self.final_positions = Some(self.positions());
         }
         self.end_reason.get_or_insert_with(|| reason.to_owned());
-        self.phase = if self.scenario.mission.land || self.estop {
-            Phase::Landing
+        if self.scenario.mission.land || self.estop {
+            self.phase = Phase::Landing;
+            for (f, v) in self.firmware.iter_mut().zip(&self.vehicles) {
+                f.land(v.pos);
+            }
         } else {
-            Phase::Done
-        };
+            self.phase = Phase::Done;
+        }
     }
 
-    /// Advance the world by one step.
+    /// Advance the world by one step: firmware setpoints, then `substeps` integration
+    /// substeps of every vehicle (with wind, downwash and mocap captures in between).
     pub fn advance(&mut self) {
         let t = self.t_s();
         let mission = self.scenario.mission.clone();
+        let n = self.n();
+        if !matches!(self.phase, Phase::Waiting | Phase::Done) {
+            let setpoints: Vec<[f64; 3]> = (0..n)
+                .map(|i| self.firmware[i].setpoint(t, self.vehicles[i].pos, self.dt, &mission))
+                .collect();
+            let h = self.dt / self.substeps as f64;
+            let mut env = vec![Env::default(); n];
+            for s in 1..=self.substeps {
+                if let Some(w) = &mut self.wind {
+                    w.advance(h);
+                    let air = w.air_velocity();
+                    env.iter_mut().for_each(|e| e.air_vel = air);
+                }
+                if let Some(dw) = &self.scenario.disturbance.downwash {
+                    let pos = self.positions();
+                    let mass: Vec<f64> = self.vehicles.iter().map(|v| v.mass()).collect();
+                    let active: Vec<bool> = self.firmware.iter().map(|f| f.motors_on()).collect();
+                    env.iter_mut().for_each(|e| e.force = nalgebra::Vector3::zeros());
+                    downwash(dw, &pos, &mass, &active, &mut env);
+                }
+                for i in 0..n {
+                    let f = &mut self.firmware[i];
+                    if !f.motors_on() {
+                        continue;
+                    }
+                    let v = &mut self.vehicles[i];
+                    v.step(setpoints[i], h, &env[i], f.in_formation_flight());
+                    if f.mode == FlightMode::Landing && (v.on_ground() || v.pos[2] <= 1e-9) {
+                        v.pos[2] = 0.0;
+                        f.touched_down();
+                        v.shut_down();
+                    }
+                }
+                if let Some(vicon) = &mut self.vicon {
+                    vicon.capture(t + s as f64 * h, &self.vehicles);
+                }
+            }
+        }
         match self.phase {
             Phase::Waiting | Phase::Done => {}
             Phase::TakeOff => {
-                let mut all_up = true;
-                for v in &mut self.vehicles {
-                    let climb =
-                        (mission.takeoff_height - v.pos[2]).clamp(0.0, mission.takeoff_speed * self.dt);
-                    v.step([0.0, 0.0, climb / self.dt], self.dt, false);
-                    all_up &= v.pos[2] >= mission.takeoff_height - 1e-9;
-                }
+                let all_up = self
+                    .firmware
+                    .iter()
+                    .zip(&self.vehicles)
+                    .all(|(f, v)| f.reached_takeoff_height(v.pos, v.vel));
                 if all_up {
                     self.phase = Phase::Formation;
                     self.formation_start_s = t + self.dt;
+                    for f in &mut self.firmware {
+                        f.start_formation(t + self.dt);
+                    }
                 }
             }
             Phase::Formation => {
-                for (v, held) in self.vehicles.iter_mut().zip(&self.held) {
-                    // Watchdog: without a recent command the vehicle hovers.
-                    let cmd = match held {
-                        Some(h)
-                            if t - h.t_s <= COMMAND_TIMEOUT_S + 1e-9 && h.flags & cmd_flags::STALE == 0 =>
-                        {
-                            v.local_to_world(h.vel_local)
-                        }
-                        _ => [0.0; 3],
-                    };
-                    v.step(cmd, self.dt, true);
+                for (v, f) in self.vehicles.iter().zip(&mut self.firmware) {
+                    if f.in_formation_flight() {
+                        self.max_tilt = self.max_tilt.max(v.tilt());
+                    }
+                    // A vehicle taking off again to rejoin (see `command`) is handed back
+                    // to its agent once at height.
+                    if f.mode == FlightMode::TakingOff && f.reached_takeoff_height(v.pos, v.vel) {
+                        f.start_formation(t + self.dt);
+                    }
                 }
                 let elapsed = t + self.dt - self.formation_start_s;
                 if elapsed >= self.scenario.duration_s - 1e-9 {
@@ -244,13 +366,11 @@ impl World {
                 }
             }
             Phase::Landing => {
-                let mut all_down = true;
-                for v in &mut self.vehicles {
-                    let drop = v.pos[2].min(mission.land_speed * self.dt);
-                    v.step([0.0, 0.0, -drop / self.dt], self.dt, false);
-                    all_down &= v.pos[2] <= 0.0;
-                }
-                if all_down {
+                if self
+                    .firmware
+                    .iter()
+                    .all(|f| matches!(f.mode, FlightMode::Landed | FlightMode::Grounded))
+                {
                     self.phase = Phase::Done;
                 }
             }
@@ -278,6 +398,7 @@ impl World {
 
     pub fn state(&self) -> WorldState {
         let t = self.t_s();
+        let hover_after = self.scenario.vehicle.hover_after_s;
         WorldState {
             step: self.step,
             t_ns: self.t_ns(),
@@ -289,7 +410,7 @@ impl World {
                 .zip(&self.held)
                 .map(|(v, h)| {
                     let mut flags = 0;
-                    if h.is_none_or(|h| t - h.t_s > COMMAND_TIMEOUT_S) {
+                    if h.is_none_or(|h| t - h.t_s > hover_after) {
                         flags |= vehicle_flags::NO_COMMAND;
                     }
                     if v.pos[2] <= 0.0 {
@@ -302,7 +423,7 @@ impl World {
                         id: v.id,
                         pos: v.pos,
                         vel: v.vel,
-                        yaw: v.yaw,
+                        yaw: v.heading(),
                         flags,
                         cmd_flags: h.map_or(0, |h| h.flags),
                     }
@@ -314,6 +435,11 @@ impl World {
     pub fn summary(&self, wall_time_s: f64) -> Summary {
         let final_positions = self.final_positions.clone().unwrap_or_else(|| self.positions());
         let err = formation_error(&final_positions, &self.scenario.formation.points);
+        let model = match self.scenario.vehicle.model {
+            VehicleModel::Kinematic => "kinematic",
+            VehicleModel::FirstOrder => "first-order",
+            VehicleModel::Quadrotor => "quadrotor",
+        };
         Summary {
             scenario: self.scenario.path.display().to_string(),
             formation: self.scenario.formation.name.clone(),
@@ -337,8 +463,31 @@ impl World {
             gridlock_events: self.gridlock.events,
             faults: Vec::new(),
             dropped_commands: Default::default(),
+            model: model.into(),
+            max_tilt_deg: self.max_tilt.to_degrees(),
+            watchdog_hovers: self.firmware.iter().map(|f| f.watchdog_hovers).sum(),
+            watchdog_landings: self.firmware.iter().filter(|f| f.watchdog_landed).count() as u64,
+            mocap: self.vicon.as_ref().map(|v| v.counters),
+            sensing_service: self.sensing_status,
         }
     }
+}
+
+/// Each agent's fixed frame misalignment: `deg` about a horizontal axis of seeded random
+/// direction (its own random stream, so other draws do not move).
+fn frame_tilts(n: usize, deg: f64, seed: u64) -> Vec<nalgebra::Rotation3<f64>> {
+    if deg == 0.0 {
+        return Vec::new();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(4);
+    (0..n)
+        .map(|_| {
+            let az: f64 = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let axis = nalgebra::Unit::new_normalize(nalgebra::Vector3::new(az.cos(), az.sin(), 0.0));
+            nalgebra::Rotation3::from_axis_angle(&axis, deg.to_radians())
+        })
+        .collect()
 }
 
 fn start_positions(start: &Start, n: usize, rng: &mut ChaCha8Rng) -> Result<Vec<[f64; 3]>, StartError> {
@@ -371,6 +520,126 @@ fn start_positions(start: &Start, n: usize, rng: &mut ChaCha8Rng) -> Result<Vec<
                 }
             }
             Ok(out)
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A scenario from TOML text (the formation is the pyramid), in a scratch directory.
+    pub(crate) fn scenario(name: &str, extra: &str) -> Scenario {
+        let dir = std::env::temp_dir().join(format!("skein-world-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("f.toml"),
+            "name='p'\npoints=[[-0.5,0,0],[-0.5,-1,0],[0.5,-1,0],[0.5,0,0],[0,-0.5,1]]\ngraph='complete'\n",
+        )
+        .unwrap();
+        let text = format!(
+            "formation='f.toml'\nduration_s=6\nseed=4\n[start]\npositions=[[1,1.5,0],[0.5,1.5,0],[0,1.5,0],[-0.5,1.5,0],[-1,1.5,0]]\n{extra}"
+        );
+        std::fs::write(dir.join("s.toml"), text).unwrap();
+        Scenario::load(&dir.join("s.toml")).unwrap()
+    }
+
+    fn cmd(agent: u32, vel: [f64; 3]) -> CmdVel {
+        CmdVel {
+            agent,
+            seq: 0,
+            stamp_ns: 0,
+            vel,
+            flags: 0,
+        }
+    }
+
+    fn take_off(w: &mut World) {
+        for _ in 0..2000 {
+            if w.phase() == Phase::Formation {
+                return;
+            }
+            w.advance();
+        }
+        panic!("never finished take-off");
+    }
+
+    #[test]
+    fn watchdog_in_the_world_hovers_then_lands_each_model() {
+        for model in ["kinematic", "first-order", "quadrotor"] {
+            let mut w = World::new(scenario(
+                &format!("wd-{model}"),
+                &format!("[vehicle]\nmodel='{model}'\nmax_speed=0.5\nradius=0.1\n"),
+            ))
+            .unwrap();
+            take_off(&mut w);
+            let z0 = w.positions()[0][2];
+            assert!((z0 - 0.7).abs() < 0.02, "{model}: took off to {z0}");
+            let t0 = w.t_s();
+            // Agent 0 commands once, then falls silent; the others keep commanding zero.
+            w.command(&cmd(0, [0.3, 0.0, 0.0]));
+            let mut hovering_at = None;
+            let mut landing_at = None;
+            while w.t_s() < t0 + 3.0 {
+                for i in 1..5 {
+                    w.command(&cmd(i, [0.0; 3]));
+                }
+                w.advance();
+                let m = w.flight_mode(0);
+                if m == FlightMode::Hovering && hovering_at.is_none() {
+                    hovering_at = Some(w.t_s() - t0);
+                }
+                if m == FlightMode::Landing && landing_at.is_none() {
+                    landing_at = Some(w.t_s() - t0);
+                }
+            }
+            let h = hovering_at.expect("hovered");
+            let l = landing_at.expect("landed");
+            assert!((h - 0.52).abs() < 0.03, "{model}: hover after 0.5 s, at {h}");
+            assert!((l - 2.02).abs() < 0.03, "{model}: land after 2 s, at {l}");
+            // It moved while commanded, then stopped.
+            let v = w.vehicles()[0].vel;
+            assert!(
+                v[0].abs() < 0.05,
+                "{model}: no longer following the old command: {v:?}"
+            );
+            for i in 1..5 {
+                assert_eq!(w.flight_mode(i), FlightMode::Flying, "{model}: the others fly on");
+            }
+            let s = w.summary(0.0);
+            assert_eq!(s.watchdog_hovers, 1, "{model}");
+            assert_eq!(s.watchdog_landings, 1, "{model}");
+            assert_eq!(s.ground_contacts, 0, "{model}: a watchdog landing is not a crash");
+        }
+    }
+
+    #[test]
+    fn quadrotor_tilts_when_it_accelerates_and_lands_flat() {
+        let mut w = World::new(scenario(
+            "tilt",
+            "[vehicle]\nmodel='quadrotor'\nmax_speed=0.5\nradius=0.1\n[mission]\nland=true\n",
+        ))
+        .unwrap();
+        take_off(&mut w);
+        for _ in 0..100 {
+            for i in 0..5 {
+                w.command(&cmd(i, [0.5, 0.0, 0.0]));
+            }
+            w.advance();
+        }
+        let s = w.summary(0.0);
+        assert!(s.max_tilt_deg > 3.0, "tilted: {}", s.max_tilt_deg);
+        w.operator(OperatorAction::Land);
+        for _ in 0..1000 {
+            if w.done() {
+                break;
+            }
+            w.advance();
+        }
+        assert!(w.done());
+        for v in w.vehicles() {
+            assert_eq!(v.pos[2], 0.0);
+            assert!(v.tilt() < 1e-9);
         }
     }
 }

@@ -50,9 +50,13 @@ fn killed_agent_hovers_is_avoided_and_rejoins() {
             .unwrap()
     };
     let (killed, restarted) = (at(&faults[0]), at(&faults[1]));
-    assert!(killed >= 6.0 && restarted >= killed + 6.0, "{faults:?}");
+    assert!(
+        killed >= 6.0 && restarted >= 12.0 && restarted > killed,
+        "{faults:?}"
+    );
     // Dead: after the vehicle watchdog (0.5 s) vehicle 2 has no command and holds its
-    // position horizontally, while the others keep flying.
+    // position horizontally (hovering, then landing straight down), while the others keep
+    // flying.
     let dead = rec.between(killed + 0.6, restarted - 0.1);
     assert!(
         dead.len() > 10,
@@ -71,10 +75,27 @@ fn killed_agent_hovers_is_avoided_and_rejoins() {
     // Restarted: a new process, which took its vehicle back.
     let log = dir.join("out/agent-2-restart-1.log");
     assert_eq!(count_in(&log, "agent up"), 1, "{}", log.display());
-    let late = rec.between(restarted + 2.0, 1e9);
-    assert!(late
+    // The vehicle watchdog: hover first, then (2 s without a command) land.
+    let hovering_then_landed = dead
         .iter()
-        .any(|w| w.vehicles[2].flags & vehicle_flags::NO_COMMAND == 0));
+        .any(|w| w.vehicles[2].flags & vehicle_flags::LANDED != 0);
+    assert!(
+        hovering_then_landed,
+        "vehicle 2 never landed while its agent was dead"
+    );
+    let first = &dead.first().unwrap().vehicles[2];
+    assert!(
+        first.flags & vehicle_flags::LANDED == 0 && first.pos[2] > 0.2 && first.vel[2].abs() < 1e-9,
+        "vehicle 2 did not hover first: {:?}",
+        dead.first().unwrap().vehicles[2]
+    );
+    assert_eq!(s["watchdog_landings"], 1, "{s:#}");
+    // Restarted: the vehicle takes off again and flies under its agent.
+    let late = rec.between(restarted + 2.0, 1e9);
+    assert!(late.iter().any(|w| {
+        let v = &w.vehicles[2];
+        v.flags & (vehicle_flags::NO_COMMAND | vehicle_flags::LANDED) == 0 && v.pos[2] > 0.2
+    }));
     assert!(s["min_separation_m"].as_f64().unwrap() > 0.35, "{s:#}");
 }
 

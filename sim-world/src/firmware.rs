@@ -1,0 +1,250 @@
+//! What runs on the vehicle besides the model: take-off, landing and the command watchdog,
+//! like a Crazyflie's commander. The world tells a vehicle to take off or land and hands it
+//! the agents' commands (already in the world frame); the firmware decides which velocity
+//! setpoint the controller tracks.
+//!
+//! Watchdog: a vehicle whose last command is older than `hover_after_s` levels and hovers
+//! (zero velocity setpoint); older than `land_after_s` it lands by itself and stays on the
+//! ground for the rest of the mission, as real firmware needs a new take-off.
+
+use skein_config::scenario::Mission;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightMode {
+    /// On the ground, motors off, before take-off.
+    Grounded,
+    TakingOff,
+    /// Tracking the agent's commands.
+    Flying,
+    /// Watchdog: no recent command, holding still.
+    Hovering,
+    Landing,
+    /// Down after landing, motors off.
+    Landed,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Firmware {
+    pub mode: FlightMode,
+    /// Horizontal position held during take-off and landing.
+    hold_xy: [f64; 2],
+    /// Take-off height: the mission's, or the start height if that is higher (a vehicle
+    /// starting in the air does not descend to it).
+    target_z: f64,
+    /// Mission time of the last command (or of the start of formation flight).
+    last_cmd_s: f64,
+    /// Latest command, world frame.
+    setpoint: [f64; 3],
+    hover_after_s: f64,
+    land_after_s: f64,
+    /// The watchdog (not the mission) landed this vehicle.
+    pub watchdog_landed: bool,
+    /// Take-offs after a watchdog landing, when the agent came back.
+    pub rejoins: u64,
+    /// Times the watchdog stopped a flying vehicle.
+    pub watchdog_hovers: u64,
+    /// Kinematic vehicles follow setpoints exactly, so take-off and landing can be
+    /// dead-beat (exactly on the target height at a step); others use a gentle P law.
+    deadbeat: bool,
+}
+
+/// P gain of take-off, landing and position hold for the dynamic models (1/s).
+const HOLD_GAIN: f64 = 2.0;
+/// A dynamic vehicle has reached its take-off height within this (m) and this speed (m/s).
+const TAKEOFF_TOL_M: f64 = 0.01;
+const TAKEOFF_TOL_V: f64 = 0.05;
+
+impl Firmware {
+    pub fn new(hover_after_s: f64, land_after_s: f64, deadbeat: bool, pos: [f64; 3]) -> Firmware {
+        Firmware {
+            mode: if pos[2] <= 0.0 {
+                FlightMode::Grounded
+            } else {
+                FlightMode::Hovering
+            },
+            hold_xy: [pos[0], pos[1]],
+            target_z: pos[2],
+            last_cmd_s: 0.0,
+            setpoint: [0.0; 3],
+            hover_after_s,
+            land_after_s,
+            watchdog_landed: false,
+            rejoins: 0,
+            watchdog_hovers: 0,
+            deadbeat,
+        }
+    }
+
+    /// Motors on (if they were off) and climb to `height` (or stay at the current height
+    /// if that is higher).
+    pub fn take_off(&mut self, pos: [f64; 3], height: f64) {
+        self.hold_xy = [pos[0], pos[1]];
+        self.target_z = height.max(pos[2]);
+        self.mode = FlightMode::TakingOff;
+    }
+
+    /// Start obeying commands; the watchdog counts from `t_s`.
+    pub fn start_formation(&mut self, t_s: f64) {
+        if matches!(self.mode, FlightMode::Landing | FlightMode::Landed) {
+            return;
+        }
+        self.mode = FlightMode::Hovering;
+        self.last_cmd_s = t_s;
+        self.setpoint = [0.0; 3];
+    }
+
+    /// A command arrived at mission time `t_s` (world-frame velocity).
+    pub fn command(&mut self, t_s: f64, vel_world: [f64; 3]) {
+        match self.mode {
+            FlightMode::Flying | FlightMode::Hovering => {
+                self.setpoint = vel_world;
+                self.last_cmd_s = t_s;
+                self.mode = FlightMode::Flying;
+            }
+            // Before formation flight commands are ignored; after the watchdog landed the
+            // vehicle it needs a new take-off.
+            _ => {}
+        }
+    }
+
+    /// The mission lands this vehicle.
+    pub fn land(&mut self, pos: [f64; 3]) {
+        if matches!(self.mode, FlightMode::Landing | FlightMode::Landed) {
+            return;
+        }
+        self.hold_xy = [pos[0], pos[1]];
+        self.mode = if pos[2] <= 0.0 {
+            FlightMode::Landed
+        } else {
+            FlightMode::Landing
+        };
+    }
+
+    /// The vehicle is on the ground during landing: motors off.
+    pub fn touched_down(&mut self) {
+        if self.mode == FlightMode::Landing {
+            self.mode = FlightMode::Landed;
+        }
+    }
+
+    /// Whether the model integrates at all (motors on).
+    pub fn motors_on(&self) -> bool {
+        !matches!(self.mode, FlightMode::Grounded | FlightMode::Landed)
+    }
+
+    /// Flying under the agent's control (a ground touch now is a crash).
+    pub fn in_formation_flight(&self) -> bool {
+        matches!(self.mode, FlightMode::Flying | FlightMode::Hovering)
+    }
+
+    pub fn reached_takeoff_height(&self, pos: [f64; 3], vel: [f64; 3]) -> bool {
+        if self.deadbeat {
+            pos[2] >= self.target_z - 1e-9
+        } else {
+            (pos[2] - self.target_z).abs() < TAKEOFF_TOL_M && vel[2].abs() < TAKEOFF_TOL_V
+        }
+    }
+
+    /// Run the watchdog at mission time `t_s`, then give the world-frame velocity setpoint
+    /// for the next `dt` seconds.
+    pub fn setpoint(&mut self, t_s: f64, pos: [f64; 3], dt: f64, mission: &Mission) -> [f64; 3] {
+        if self.in_formation_flight() {
+            let age = t_s - self.last_cmd_s;
+            if age > self.land_after_s + 1e-9 {
+                self.watchdog_landed = true;
+                self.land(pos);
+            } else if age > self.hover_after_s + 1e-9 && self.mode == FlightMode::Flying {
+                self.mode = FlightMode::Hovering;
+                self.watchdog_hovers += 1;
+            }
+        }
+        let k = if self.deadbeat { 1.0 / dt } else { HOLD_GAIN };
+        let hold = |xy: [f64; 2]| [(xy[0] - pos[0]) * k, (xy[1] - pos[1]) * k];
+        match self.mode {
+            FlightMode::Grounded | FlightMode::Landed => [0.0; 3],
+            FlightMode::TakingOff => {
+                let [x, y] = hold(self.hold_xy);
+                let vz = ((self.target_z - pos[2]) * k).clamp(-mission.takeoff_speed, mission.takeoff_speed);
+                [x, y, vz]
+            }
+            FlightMode::Flying => self.setpoint,
+            FlightMode::Hovering => [0.0; 3],
+            FlightMode::Landing => {
+                let [x, y] = hold(self.hold_xy);
+                let vz = if self.deadbeat {
+                    -(pos[2] / dt).min(mission.land_speed)
+                } else {
+                    -mission.land_speed
+                };
+                [x, y, vz]
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mission() -> Mission {
+        Mission {
+            takeoff_height: 0.7,
+            takeoff_speed: 0.4,
+            land: true,
+            land_speed: 0.3,
+            hold_converged_s: None,
+        }
+    }
+
+    #[test]
+    fn watchdog_hovers_after_half_a_second_and_lands_after_two() {
+        let m = mission();
+        let p = [0.0, 0.0, 0.7];
+        let mut f = Firmware::new(0.5, 2.0, true, p);
+        f.start_formation(0.0);
+        f.command(0.0, [0.3, 0.0, 0.0]);
+        assert_eq!(
+            f.setpoint(0.48, p, 0.02, &m),
+            [0.3, 0.0, 0.0],
+            "the last command holds"
+        );
+        assert_eq!(f.mode, FlightMode::Flying);
+        assert_eq!(f.setpoint(0.52, p, 0.02, &m), [0.0; 3], "levels and hovers");
+        assert_eq!(f.mode, FlightMode::Hovering);
+        assert_eq!(f.watchdog_hovers, 1);
+        // A new command resumes flight and restarts the clock.
+        f.command(1.0, [0.0, 0.1, 0.0]);
+        assert_eq!(f.setpoint(1.4, p, 0.02, &m), [0.0, 0.1, 0.0]);
+        assert_eq!(f.setpoint(2.9, p, 0.02, &m), [0.0; 3]);
+        assert_eq!(f.mode, FlightMode::Hovering);
+        let sp = f.setpoint(3.02, p, 0.02, &m);
+        assert_eq!(f.mode, FlightMode::Landing, "after 2 s it lands");
+        assert!(f.watchdog_landed);
+        assert!(sp[2] < 0.0);
+        // Commands no longer revive it.
+        f.command(3.1, [0.5, 0.0, 0.0]);
+        assert_eq!(f.mode, FlightMode::Landing);
+        f.touched_down();
+        assert_eq!(f.mode, FlightMode::Landed);
+        assert!(!f.motors_on());
+    }
+
+    #[test]
+    fn take_off_is_deadbeat_for_kinematic_and_never_descends_to_the_target() {
+        let m = mission();
+        let mut f = Firmware::new(0.5, 2.0, true, [0.0; 3]);
+        assert_eq!(f.mode, FlightMode::Grounded);
+        f.take_off([0.0; 3], m.takeoff_height);
+        assert_eq!(f.setpoint(0.0, [0.0, 0.0, 0.69], 0.02, &m)[2], 0.4f64.min(0.5));
+        let v = f.setpoint(0.0, [0.0, 0.0, 0.695], 0.02, &m)[2];
+        assert!((v - 0.25).abs() < 1e-9, "exactly onto the target: {v}");
+        let mut up = Firmware::new(0.5, 2.0, true, [0.0, 0.0, 0.9]);
+        up.take_off([0.0, 0.0, 0.9], m.takeoff_height);
+        assert_eq!(
+            up.setpoint(0.0, [0.0, 0.0, 0.9], 0.02, &m)[2],
+            0.0,
+            "already above"
+        );
+        assert!(up.reached_takeoff_height([0.0, 0.0, 0.9], [0.0; 3]));
+    }
+}
