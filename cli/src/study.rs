@@ -244,9 +244,18 @@ fn robustness_rows() -> Vec<(&'static str, String, String, &'static str, Setup)>
         rows.push((
             "tilted frames",
             format!("tilt-{deg}"),
-            format!("every agent's frame tilted {deg} degrees (random horizontal axis)"),
-            "converges",
+            format!("every agent's frame tilted {deg} degrees (random horizontal axis), measurements and u alike"),
+            "not claimed (see below)",
             base().disturbance(&format!("frame_tilt_deg = {deg}.0")),
+        ));
+    }
+    for deg in [10, 30, 60, 85] {
+        rows.push((
+            "tilted gravity estimate",
+            format!("command-tilt-{deg}"),
+            format!("u rotated {deg} degrees about a random horizontal axis (measurements level)"),
+            "converges",
+            base().disturbance(&format!("command_tilt_deg = {deg}.0")),
         ));
     }
     rows.push((

@@ -382,6 +382,10 @@ pub struct Disturbance {
     /// axis of seeded random direction, for measurements and commands alike (a wrong
     /// gravity estimate).
     pub frame_tilt_deg: f64,
+    /// Rotate every agent's command u by this angle (degrees) about a horizontal axis of
+    /// seeded random direction, on the vehicle side only (measurements stay level): the
+    /// paper's model of a wrong gravity estimate, "a rotation of the control vector".
+    pub command_tilt_deg: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -713,6 +717,8 @@ struct RawDisturbance {
     command_axis_limit: Option<f64>,
     #[serde(default)]
     frame_tilt_deg: f64,
+    #[serde(default)]
+    command_tilt_deg: f64,
 }
 
 #[derive(Deserialize)]
@@ -1266,8 +1272,13 @@ impl Scenario {
                 "applies to source = \"direct\" only; with the Vicon use frame = \"body\"",
             );
         }
+        let command_tilt = finite(path, "disturbance.command_tilt_deg", d.command_tilt_deg)?;
+        if !(0.0..180.0).contains(&command_tilt) {
+            return err("disturbance.command_tilt_deg", "must be in [0, 180) degrees");
+        }
         let disturbance = Disturbance {
             frame_tilt_deg: tilt,
+            command_tilt_deg: command_tilt,
             command_axis_limit: opt_pos("disturbance.command_axis_limit", d.command_axis_limit)?,
             wind: d.wind,
             downwash: d.downwash,

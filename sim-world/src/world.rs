@@ -54,6 +54,8 @@ pub struct World {
     gridlock: GridlockWatch,
     max_tilt: f64,
     sensing_status: Option<SensingStatus>,
+    /// `disturbance.command_tilt_deg`: each agent's fixed rotation of its command.
+    command_tilts: Vec<nalgebra::Rotation3<f64>>,
 }
 
 /// Why start positions could not be drawn.
@@ -124,6 +126,7 @@ impl World {
         separation.update(&pos);
         let last_error = formation_error(&pos, &scenario.formation.points);
         let gridlock = GridlockWatch::new(scenario.avoidance.gridlock_after_s);
+        let command_tilts = frame_tilts(n, scenario.disturbance.command_tilt_deg, scenario.seed ^ 0x7117);
         let substeps = (scenario.vehicle.substep_hz / scenario.clock.rate_hz - 1e-9)
             .ceil()
             .max(1.0) as usize;
@@ -151,6 +154,7 @@ impl World {
             late_steps: 0,
             max_tilt: 0.0,
             sensing_status: None,
+            command_tilts,
         })
     }
 
@@ -232,7 +236,11 @@ impl World {
         let u = if cmd.flags & cmd_flags::STALE != 0 {
             [0.0; 3]
         } else {
-            perturb_command(&self.scenario.disturbance, cmd.vel, t)
+            let u = perturb_command(&self.scenario.disturbance, cmd.vel, t);
+            match self.command_tilts.get(i) {
+                Some(r) => to_world(r, u),
+                None => u,
+            }
         };
         let r = match &self.direct {
             Some(d) => d.frame_of(i, &self.vehicles[i]),
