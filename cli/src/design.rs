@@ -1,4 +1,5 @@
-//! `skein design FORMATION --out GAINS`
+//! `skein design FORMATION --out GAINS` (or `--check`: report whether the graph can work,
+//! write nothing).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -6,21 +7,31 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::Formation;
-use skein_designer::{design, DesignOptions, Method, Normalisation};
+use skein_designer::{design, DesignError, DesignOptions, GraphSummary, Method, Normalisation, Switching};
 
 #[derive(Args)]
 pub struct DesignArgs {
     /// Formation file (TOML).
     pub formation: PathBuf,
     /// Where to write the gains (JSON).
+    #[arg(long, required_unless_present = "check")]
+    pub out: Option<PathBuf>,
+    /// Only report whether the graph can work (connected, degrees, stabilisable and with what
+    /// lambda_min); write no file. Exit status 0 if it can, 1 if not.
     #[arg(long)]
-    pub out: PathBuf,
+    pub check: bool,
     /// trace: mean nonzero eigenvalue 1 (the authors' "Original"); max-entry: largest entry 1 (as flown).
     #[arg(long, value_enum, default_value_t = NormArg::Trace)]
     pub normalisation: NormArg,
-    /// split: the xy and z parts as two SDPs (exact, faster); monolithic: one SDP (cross-check).
-    #[arg(long, value_enum, default_value_t = MethodArg::Split)]
+    /// auto: split below 12 agents, ipm from 12 on; split: the xy and z parts as two SDPs with
+    /// Clarabel; ipm: the same two SDPs with the structure-exploiting interior-point solver
+    /// (scales to 1000 agents); monolithic: one SDP with Clarabel (cross-check, small n only).
+    #[arg(long, value_enum, default_value_t = MethodArg::Auto)]
     pub method: MethodArg,
+    /// Also stabilise every graph of this set with the same gains (ipm only):
+    /// single-edge-dropout = the graph with any one edge missing.
+    #[arg(long, value_enum, default_value_t = SwitchArg::None)]
+    pub switching: SwitchArg,
     /// Scale-term gain relative to lambda_min: k_d = scale_gain * lambda_min.
     #[arg(long, default_value_t = 0.2)]
     pub scale_gain: f64,
@@ -37,8 +48,16 @@ pub enum NormArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum MethodArg {
+    Auto,
     Split,
+    Ipm,
     Monolithic,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum SwitchArg {
+    None,
+    SingleEdgeDropout,
 }
 
 pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
@@ -64,16 +83,45 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
             NormArg::MaxEntry => Normalisation::MaxEntry,
         },
         method: match a.method {
+            MethodArg::Auto => Method::Auto,
             MethodArg::Split => Method::Split,
+            MethodArg::Ipm => Method::Ipm,
             MethodArg::Monolithic => Method::Monolithic,
+        },
+        switching: match a.switching {
+            SwitchArg::None => Switching::None,
+            SwitchArg::SingleEdgeDropout => Switching::SingleEdgeDropout,
         },
         scale_gain: a.scale_gain,
         vertical_gain: a.vertical_gain,
+        progress: true,
     };
-    match design_to(&formation, &opts, &a.out) {
+    if a.check {
+        println!("{}", GraphSummary::new(formation.n(), &formation.edges));
+        return Ok(match design(&formation, &opts) {
+            Ok(d) => {
+                println!("{}", d.report);
+                println!(
+                    "the graph can stabilise this formation (lambda_min = {:.7})",
+                    d.report.lambda_min()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                let kind = match e {
+                    DesignError::Solver { .. } | DesignError::Setup { .. } => "the solver failed",
+                    _ => "the graph cannot work",
+                };
+                eprintln!("skein design: {}: {kind}: {e}", a.formation.display());
+                ExitCode::FAILURE
+            }
+        });
+    }
+    let out = a.out.expect("clap requires --out without --check");
+    match design_to(&formation, &opts, &out) {
         Ok(report) => {
             println!("{report}");
-            println!("wrote {}", a.out.display());
+            println!("wrote {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => {

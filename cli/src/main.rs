@@ -2,6 +2,7 @@
 //! job: `design` to skein-designer, `run` and `demo` to skein-deploy (which starts the
 //! router, the world from skein-sim and one skein-agent process per vehicle).
 
+mod bench;
 mod design;
 mod run;
 
@@ -25,6 +26,8 @@ struct Cli {
 enum Command {
     /// Design formation gains (the paper's Algorithm 1, an SDP) and write a gains file.
     Design(design::DesignArgs),
+    /// Benchmark the gain designer over formation sizes (table + JSON).
+    BenchDesign(bench::BenchArgs),
     /// Run a scenario as separate processes (lock-step by default) and write DIR/summary.json.
     Run(run::RunArgs),
     /// Run one scenario from many seeds and report convergence, collisions and separations.
@@ -42,6 +45,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Design(a) => design::main(a),
+        Command::BenchDesign(a) => bench::main(a),
         Command::Run(a) => run::main(a),
         Command::Sweep(a) => run::sweep(a),
         Command::Demo { out } => run::demo(out),

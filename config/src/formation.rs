@@ -6,6 +6,10 @@
 //! graph = "complete"             # or: edges = [[0, 1], [1, 2], ...]  (undirected, 0-based ids)
 //! scale = 1.0                    # optional, multiplies every point
 //! ```
+//!
+//! Graphs built from the formation itself (distances after `scale`):
+//! `graph = "knn"` with `k = 6` joins every agent to its k nearest agents (undirected union),
+//! `graph = "range"` with `range_m = 2.5` joins every pair at most range_m apart.
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -19,6 +23,14 @@ use crate::error::{finite, parse_toml, read, ConfigError};
 pub enum GraphSpec {
     Complete,
     Edges,
+    /// Each agent to its k nearest agents (ties broken by lower id), made undirected.
+    Knn {
+        k: usize,
+    },
+    /// Every pair of agents at most `range_m` apart.
+    Range {
+        range_m: f64,
+    },
 }
 
 /// A validated formation: at least 3 finite, distinct points and an undirected simple graph.
@@ -43,6 +55,10 @@ struct RawFormation {
     edges: Option<Vec<[usize; 2]>>,
     #[serde(default)]
     scale: Option<f64>,
+    #[serde(default)]
+    k: Option<i64>,
+    #[serde(default)]
+    range_m: Option<f64>,
 }
 
 /// Two points closer than this (relative to the formation's size) are "the same point".
@@ -67,44 +83,96 @@ impl Formation {
             ));
         }
         let n = raw.points.len();
-        let graph = match (raw.graph.as_deref(), raw.edges) {
-            (Some("complete"), None) => {
-                let mut e = Vec::new();
-                for i in 0..n {
-                    for j in i + 1..n {
-                        e.push([i, j]);
+        let points: Vec<[f64; 3]> = raw
+            .points
+            .iter()
+            .map(|p| [p[0] * scale, p[1] * scale, p[2] * scale])
+            .collect();
+        let kind = raw.graph.as_deref();
+        if raw.k.is_some() && kind != Some("knn") {
+            return Err(ConfigError::new(
+                path,
+                Some("k"),
+                "is only used with graph = \"knn\"",
+            ));
+        }
+        if raw.range_m.is_some() && kind != Some("range") {
+            return Err(ConfigError::new(
+                path,
+                Some("range_m"),
+                "is only used with graph = \"range\"",
+            ));
+        }
+        if raw.edges.is_some() && !matches!(kind, None | Some("edges")) {
+            return Err(ConfigError::new(
+                path,
+                Some("edges"),
+                format!(
+                    "give either graph = \"{}\" or an `edges` list, not both",
+                    kind.unwrap_or("")
+                ),
+            ));
+        }
+        let graph = match (kind, raw.edges) {
+            (Some("complete"), _) => (GraphSpec::Complete, complete_edges(n)),
+            (Some("knn"), _) => {
+                let k = match raw.k {
+                    None => {
+                        return Err(ConfigError::new(
+                            path,
+                            Some("k"),
+                            "missing: graph = \"knn\" needs k = <neighbours per agent>",
+                        ))
                     }
-                }
-                (GraphSpec::Complete, e)
+                    Some(k) if k < 1 || k as u64 >= n as u64 => {
+                        return Err(ConfigError::new(
+                            path,
+                            Some("k"),
+                            format!("must be between 1 and {} (agents - 1), got {k}", n.saturating_sub(1)),
+                        ))
+                    }
+                    Some(k) => k as usize,
+                };
+                (GraphSpec::Knn { k }, knn_edges(&points, k))
             }
-            (Some("complete"), Some(_)) => {
-                return Err(ConfigError::new(
-                    path,
-                    Some("edges"),
-                    "give either graph = \"complete\" or an `edges` list, not both",
-                ))
+            (Some("range"), _) => {
+                let r = match raw.range_m {
+                    None => {
+                        return Err(ConfigError::new(
+                            path,
+                            Some("range_m"),
+                            "missing: graph = \"range\" needs range_m = <sensing range in metres>",
+                        ))
+                    }
+                    Some(r) => finite(path, "range_m", r)?,
+                };
+                if r <= 0.0 {
+                    return Err(ConfigError::new(
+                        path,
+                        Some("range_m"),
+                        format!("must be positive, got {r}"),
+                    ));
+                }
+                (GraphSpec::Range { range_m: r }, range_edges(&points, r))
             }
             (None | Some("edges"), Some(e)) => (GraphSpec::Edges, e),
             (None | Some("edges"), None) => {
                 return Err(ConfigError::new(
                     path,
                     Some("graph"),
-                    "missing: set graph = \"complete\" or give edges = [[i, j], ...]",
+                    "missing: set graph = \"complete\", \"knn\" (with k) or \"range\" (with range_m), or give edges = [[i, j], ...]",
                 ))
             }
             (Some(other), _) => {
                 return Err(ConfigError::new(
                     path,
                     Some("graph"),
-                    format!("unknown graph `{other}`: expected \"complete\" or an `edges` list"),
+                    format!(
+                        "unknown graph `{other}`: expected \"complete\", \"knn\", \"range\" or an `edges` list"
+                    ),
                 ))
             }
         };
-        let points: Vec<[f64; 3]> = raw
-            .points
-            .iter()
-            .map(|p| [p[0] * scale, p[1] * scale, p[2] * scale])
-            .collect();
         Formation::new_in(path, raw.name, points, &graph.1, graph.0)
     }
 
@@ -119,10 +187,33 @@ impl Formation {
         )
     }
 
+    /// A formation with each agent joined to its k nearest agents (undirected union).
+    pub fn knn(name: &str, points: Vec<[f64; 3]>, k: usize) -> Result<Formation, ConfigError> {
+        let edges = knn_edges(&points, k);
+        Formation::new_in(
+            Path::new("<formation>"),
+            name.to_owned(),
+            points,
+            &edges,
+            GraphSpec::Knn { k },
+        )
+    }
+
+    /// A formation with every pair at most `range_m` apart joined.
+    pub fn range(name: &str, points: Vec<[f64; 3]>, range_m: f64) -> Result<Formation, ConfigError> {
+        let edges = range_edges(&points, range_m);
+        Formation::new_in(
+            Path::new("<formation>"),
+            name.to_owned(),
+            points,
+            &edges,
+            GraphSpec::Range { range_m },
+        )
+    }
+
     /// A formation with the complete graph on its points.
     pub fn complete(name: &str, points: Vec<[f64; 3]>) -> Result<Formation, ConfigError> {
-        let n = points.len();
-        let edges: Vec<[usize; 2]> = (0..n).flat_map(|i| (i + 1..n).map(move |j| [i, j])).collect();
+        let edges = complete_edges(points.len());
         Formation::new_in(
             Path::new("<formation>"),
             name.to_owned(),
@@ -255,6 +346,41 @@ impl Formation {
     }
 }
 
+fn complete_edges(n: usize) -> Vec<[usize; 2]> {
+    (0..n).flat_map(|i| (i + 1..n).map(move |j| [i, j])).collect()
+}
+
+/// Each point to its k nearest others (distance, then id), as a sorted undirected edge set.
+/// O(n^2 log n): fine for the thousands of agents the designer handles.
+fn knn_edges(points: &[[f64; 3]], k: usize) -> Vec<[usize; 2]> {
+    let n = points.len();
+    let mut set = BTreeSet::new();
+    for i in 0..n {
+        let mut d: Vec<(f64, usize)> = (0..n)
+            .filter(|&j| j != i)
+            .map(|j| (dist(&points[i], &points[j]), j))
+            .collect();
+        d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for &(_, j) in d.iter().take(k) {
+            set.insert([i.min(j), i.max(j)]);
+        }
+    }
+    set.into_iter().collect()
+}
+
+fn range_edges(points: &[[f64; 3]], range_m: f64) -> Vec<[usize; 2]> {
+    let n = points.len();
+    let mut out = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            if dist(&points[i], &points[j]) <= range_m {
+                out.push([i, j]);
+            }
+        }
+    }
+    out
+}
+
 fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
@@ -289,6 +415,29 @@ graph = "complete"
     }
 
     #[test]
+    fn knn_and_range_graphs() {
+        // a 2 x 3 grid with unit spacing
+        let pts = "points=[[0,0,0],[1,0,0],[2,0,0],[0,1,0],[1,1,0],[2,1,0]]";
+        let f = parse(&format!("name='g'\n{pts}\ngraph='knn'\nk=1")).unwrap();
+        assert_eq!(f.graph, GraphSpec::Knn { k: 1 });
+        // nearest of each (ties to the lower id): 0->1, 1->0, 2->1, 3->0, 4->1, 5->2
+        assert_eq!(f.edges, vec![(0, 1), (0, 3), (1, 2), (1, 4), (2, 5)]);
+        let f = parse(&format!("name='g'\n{pts}\ngraph='knn'\nk=5")).unwrap();
+        assert_eq!(f.edges.len(), 15);
+        // scale applies before distances: scale 2 makes the unit grid 2 m apart
+        let f = parse(&format!("name='g'\n{pts}\ngraph='range'\nrange_m=2.0\nscale=2")).unwrap();
+        assert_eq!(f.edges.len(), 7); // 4 horizontal + 3 vertical neighbours
+        let f = parse(&format!("name='g'\n{pts}\ngraph='range'\nrange_m=1.5")).unwrap();
+        assert_eq!(f.edges.len(), 11); // + 4 diagonals of length sqrt 2
+        let code = Formation::knn("g", f.points.clone(), 1).unwrap();
+        assert_eq!(code.edges, vec![(0, 1), (0, 3), (1, 2), (1, 4), (2, 5)]);
+        assert_eq!(
+            Formation::range("g", f.points.clone(), 1.5).unwrap().edges,
+            f.edges
+        );
+    }
+
+    #[test]
     fn rejections_name_the_field() {
         let cases = [
             (
@@ -305,6 +454,51 @@ graph = "complete"
                 "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='ring'",
                 "graph",
                 "unknown graph",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='knn'",
+                "k",
+                "missing",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='knn'\nk=3",
+                "k",
+                "between 1 and 2",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='knn'\nk=-1",
+                "k",
+                "between",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='complete'\nk=2",
+                "k",
+                "only used",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='range'",
+                "range_m",
+                "missing",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='range'\nrange_m=0",
+                "range_m",
+                "positive",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='range'\nrange_m=nan",
+                "range_m",
+                "finite",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='knn'\nk=1\nrange_m=1",
+                "range_m",
+                "only used",
+            ),
+            (
+                "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='knn'\nk=1\nedges=[[0,1]]",
+                "edges",
+                "not both",
             ),
             ("name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]", "graph", "missing"),
             (

@@ -9,10 +9,13 @@ use std::fmt;
 use nalgebra::DMatrix;
 
 use crate::error::DesignError;
+use crate::graph::GraphSummary;
 use crate::kernel::Geometry;
-use crate::linalg::{range_basis, sorted_eigenvalues};
+use crate::linalg::range_basis;
 use crate::sdp::SolveStats;
+use crate::split_ipm::lambda_min_on_complement;
 use crate::{Method, Normalisation};
+use faer::{c64, Mat};
 
 /// ||Ar P|| / ||Ar|| above this means the kernel was not annihilated. The equalities are
 /// eliminated exactly, so a sound design sits at rounding level (about 1e-15).
@@ -47,7 +50,7 @@ pub fn measure(ar: &DMatrix<f64>, geometry: &Geometry, edges: &[(usize, usize)])
 
     // Ar is negative semidefinite: ascending order puts the 3n - r nonzero eigenvalues
     // first and the r kernel eigenvalues (about 0) last.
-    let ev = sorted_eigenvalues(ar);
+    let ev = block_eigenvalues(ar, n);
     let nonzero = &ev[..3 * n - r];
     let kernel = &ev[3 * n - r..];
     let lambda_max = ev.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -65,6 +68,101 @@ pub fn measure(ar: &DMatrix<f64>, geometry: &Geometry, edges: &[(usize, usize)])
         max_entry: ar.amax(),
         trace: ar.trace(),
     }
+}
+
+/// The spectrum of Ar from its two n x n blocks. After permuting to (x, y, z) blocks, Ar is
+/// realrep(H) (+) C exactly (structure_ok checks the zero coupling and the [[a, -b], [b, a]]
+/// form), and realrep(H) has every eigenvalue of H twice: two n x n eigenproblems instead
+/// of one 3n x 3n (27x fewer flops than the dense 3n problem; H is Hermitian complex).
+/// If the structure is violated this spectrum is meaningless, but validate() refuses such
+/// a matrix first.
+fn block_eigenvalues(ar: &DMatrix<f64>, n: usize) -> Vec<f64> {
+    let h = Mat::<c64>::from_fn(n, n, |i, j| c64::new(ar[(3 * i, 3 * j)], ar[(3 * i + 1, 3 * j)]));
+    let cz = Mat::<f64>::from_fn(n, n, |i, j| ar[(3 * i + 2, 3 * j + 2)]);
+    let mut ev: Vec<f64> = Vec::with_capacity(3 * n);
+    let eh = h
+        .self_adjoint_eigenvalues(faer::Side::Lower)
+        .unwrap_or_else(|_| vec![f64::NAN; n]);
+    let ez = cz
+        .self_adjoint_eigenvalues(faer::Side::Lower)
+        .unwrap_or_else(|_| vec![f64::NAN; n]);
+    for v in eh {
+        ev.push(v);
+        ev.push(v);
+    }
+    ev.extend(ez);
+    ev.sort_by(|a, b| a.total_cmp(b));
+    ev
+}
+
+/// How one graph of a switching set does with the designed gains: A_G is Ar restricted to
+/// the graph's edges with each diagonal block recomputed as minus its row sum.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubgraphCheck {
+    pub graph: String,
+    /// lambda_min(Q^T A_G Q) with Q the formation's kernel complement (negated: A_G = -Ar_G).
+    pub lambda_min: f64,
+    /// |Ar_G N| / |Ar_G|: the forcing on the rotation/scale directions while G is active.
+    pub kernel_residual: f64,
+}
+
+pub fn measure_subgraph(
+    ar: &DMatrix<f64>,
+    geometry: &Geometry,
+    edges: &[(usize, usize)],
+    name: &str,
+    mask: &[bool],
+) -> SubgraphCheck {
+    let n = geometry.n();
+    let mut sub = DMatrix::<f64>::zeros(3 * n, 3 * n);
+    for (&(i, j), _) in edges.iter().zip(mask).filter(|(_, &m)| m) {
+        for (a, b) in [(i, j), (j, i)] {
+            for r in 0..3 {
+                for c in 0..3 {
+                    let v = ar[(3 * a + r, 3 * b + c)];
+                    sub[(3 * a + r, 3 * b + c)] = v;
+                    sub[(3 * a + r, 3 * a + c)] -= v;
+                }
+            }
+        }
+    }
+    let p = range_basis(&geometry.full_kernel());
+    let kernel_residual = (&sub * &p).norm() / sub.norm().max(f64::MIN_POSITIVE);
+    // -Ar_G = realrep(H_G) (+) C_G; lambda_min on the complement of each block's kernel.
+    let h = Mat::<c64>::from_fn(n, n, |i, j| {
+        -c64::new(sub[(3 * i, 3 * j)], sub[(3 * i + 1, 3 * j)])
+    });
+    let cz = Mat::<c64>::from_fn(n, n, |i, j| c64::new(-sub[(3 * i + 2, 3 * j + 2)], 0.0));
+    let kh = orthonormal(&geometry.xy_kernel_complex());
+    let kz = orthonormal(&geometry.z_kernel_complex());
+    let lambda_min = lambda_min_on_complement(&h, &kh).min(lambda_min_on_complement(&cz, &kz));
+    SubgraphCheck {
+        graph: name.to_string(),
+        lambda_min,
+        kernel_residual,
+    }
+}
+
+/// Gram-Schmidt on a few columns.
+fn orthonormal(cols: &Mat<c64>) -> Mat<c64> {
+    let (n, r) = (cols.nrows(), cols.ncols());
+    let mut q = cols.clone();
+    for c in 0..r {
+        for _ in 0..2 {
+            for prev in 0..c {
+                let h: c64 = (0..n).map(|i| q[(i, prev)].conj() * q[(i, c)]).sum();
+                for i in 0..n {
+                    let v = q[(i, prev)];
+                    q[(i, c)] -= h * v;
+                }
+            }
+        }
+        let nrm = (0..n).map(|i| q[(i, c)].norm_sqr()).sum::<f64>().sqrt();
+        for i in 0..n {
+            q[(i, c)] /= nrm;
+        }
+    }
+    q
 }
 
 fn structure_ok(ar: &DMatrix<f64>, n: usize, edges: &[(usize, usize)]) -> bool {
@@ -147,8 +245,11 @@ pub struct Report {
     pub solver_lambda: f64,
     /// Measured on Ar.
     pub measured: Measured,
+    /// One entry per extra graph of the switching set (empty without one).
+    pub switching: Vec<SubgraphCheck>,
+    pub graph: GraphSummary,
     pub solves: Vec<SolveStats>,
-    /// Sum of Clarabel's solve times, seconds.
+    /// Sum of the solvers' times, seconds.
     pub solve_time: f64,
     /// Wall time of the whole design() call, seconds.
     pub total_time: f64,
@@ -186,16 +287,111 @@ impl fmt::Display for Report {
             m.max_kernel_eigenvalue,
             if m.structure_ok { "exact" } else { "VIOLATED" }
         )?;
+        writeln!(f, "{}", self.graph)?;
+        if !self.switching.is_empty() {
+            let worst = self
+                .switching
+                .iter()
+                .min_by(|a, b| a.lambda_min.total_cmp(&b.lambda_min))
+                .expect("non-empty");
+            let max_res = self
+                .switching
+                .iter()
+                .map(|s| s.kernel_residual)
+                .fold(0.0, f64::max);
+            writeln!(
+                f,
+                "switching: {} extra graphs, all with lambda_min(Q^T A_G Q) >= {:.6} (worst: {}), |A_G N|/|A_G| up to {:.1e}",
+                self.switching.len(),
+                worst.lambda_min,
+                worst.graph,
+                max_res
+            )?;
+        }
         let solves: Vec<String> = self
             .solves
             .iter()
             .map(|s| {
+                let phases: Vec<String> = s.phases.iter().map(|(p, t)| format!("{p} {t:.2}")).collect();
                 format!(
-                    "{} {} (LMI {}, {} vars) in {} it, gap {:.0e}, {:.3} s",
-                    s.block, s.status, s.lmi_size, s.variables, s.iterations, s.rel_gap, s.solve_time
+                    "{} {} (LMI {}, {} vars) in {} it, gap {:.0e}, {:.3} s{}",
+                    s.block,
+                    s.status,
+                    s.lmi_size,
+                    s.variables,
+                    s.iterations,
+                    s.rel_gap,
+                    s.solve_time,
+                    if phases.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" [{}]", phases.join(", "))
+                    }
                 )
             })
             .collect();
         write!(f, "solver: {}; total {:.3} s", solves.join("; "), self.total_time)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::blocks::EdgeParams;
+    use crate::error::DesignError;
+
+    fn pyramid() -> (Geometry, Vec<(usize, usize)>) {
+        let pts = [
+            [-0.5, 0.0, 0.0],
+            [-0.5, -1.0, 0.0],
+            [0.5, -1.0, 0.0],
+            [0.5, 0.0, 0.0],
+            [0.0, -0.5, 1.0],
+        ];
+        let edges = (0..5).flat_map(|i| (i + 1..5).map(move |j| (i, j))).collect();
+        (Geometry::new(&pts).unwrap(), edges)
+    }
+
+    fn check_failed(m: &Measured, needle: &str) {
+        match m.validate() {
+            Err(DesignError::CheckFailed(why)) => assert!(why.contains(needle), "{why}"),
+            other => panic!("expected CheckFailed({needle}), got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn tampered_gains_fail_their_checks() {
+        let (g, edges) = pyramid();
+        // Structure-exact but arbitrary parameters (b = 0 keeps the row sums zero): the
+        // kernel is not annihilated.
+        let params = EdgeParams(
+            (0..edges.len())
+                .map(|e| [-0.1 - 0.01 * e as f64, 0.0, -0.2])
+                .collect(),
+        );
+        let ar = params.assemble(5, &edges);
+        let m = measure(&ar, &g, &edges);
+        assert!(m.structure_ok);
+        check_failed(&m, "kernel is not annihilated");
+
+        // One entry outside the [[a, -b, 0], [b, a, 0], [0, 0, c]] form.
+        let mut bad = ar.clone();
+        bad[(0, 5)] = 0.1;
+        bad[(5, 0)] = 0.1;
+        check_failed(&measure(&bad, &g, &edges), "block structure");
+
+        // A gain on a pair that is not an edge.
+        let few: Vec<(usize, usize)> = edges.iter().cloned().filter(|&e| e != (0, 2)).collect();
+        check_failed(&measure(&ar, &g, &few), "sparsity");
+
+        // The right kernel but a positive direction: I - P_N flipped in sign on one mode is
+        // easiest to get by negating a valid design.
+        let good = -crate::design(
+            &skein_config::Formation::complete("p", g.points.clone()).unwrap(),
+            &crate::DesignOptions::default(),
+        )
+        .unwrap()
+        .matrix;
+        check_failed(&measure(&good, &g, &edges), "not negative");
     }
 }

@@ -20,6 +20,18 @@ pub enum DesignError {
     #[error("sensing graph is disconnected: agent {unreachable} cannot be reached from agent {from}; add an edge joining the two parts")]
     Disconnected { unreachable: usize, from: usize },
 
+    #[error("agent {agent} has {degree} neighbour(s): every agent needs at least 2, otherwise the kernel conditions force its gains to zero; add an edge at agent {agent} (or use a larger k / range)")]
+    LowDegree { agent: usize, degree: usize },
+
+    #[error("switching set: the graph {graph} cannot be stabilised ({reason}); drop it from the set or add edges to the base graph")]
+    SwitchingGraph { graph: String, reason: String },
+
+    #[error("the {block} kernel conditions are rank-deficient for this graph (more dependent rows than the generic 4 + 1); try --method split")]
+    KernelConditions { block: &'static str },
+
+    #[error("switching sets are solved by the interior-point solver only: use --method ipm or auto (got {method})")]
+    SwitchingNeedsIpm { method: &'static str },
+
     #[error("all points share one (x, y) position, so the xy kernel has rank 2 instead of 4 (no xy rotation or scale to control): spread the formation out horizontally")]
     VerticalLine,
 

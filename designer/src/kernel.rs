@@ -169,6 +169,23 @@ impl Geometry {
         k
     }
 
+    /// The xy kernel as complex columns [1, x + iy] (n x 2).
+    pub fn xy_kernel_complex(&self) -> faer::Mat<faer::c64> {
+        faer::Mat::from_fn(self.n(), 2, |i, c| {
+            if c == 0 {
+                faer::c64::new(1.0, 0.0)
+            } else {
+                faer::c64::new(self.points[i][0], self.points[i][1])
+            }
+        })
+    }
+
+    /// The z kernel as complex columns (imaginary parts zero).
+    pub fn z_kernel_complex(&self) -> faer::Mat<faer::c64> {
+        let z = self.z_kernel();
+        faer::Mat::from_fn(self.n(), z.ncols(), |i, c| faer::c64::new(z[(i, c)], 0.0))
+    }
+
     /// z part: span{1, z}, or span{1} when planar.
     pub fn z_kernel(&self) -> DMatrix<f64> {
         let n = self.n();

@@ -23,9 +23,13 @@ mod blocks;
 mod checks;
 mod error;
 mod graph;
+mod ipm;
 mod kernel;
 mod linalg;
+mod progress;
 mod sdp;
+mod split_ipm;
+mod switching;
 
 use std::fmt;
 use std::str::FromStr;
@@ -36,8 +40,10 @@ use skein_config::{AgentGains, Formation, GainsFile, NeighborGain};
 
 pub use checks::{Measured, Report};
 pub use error::DesignError;
+pub use graph::GraphSummary;
 pub use kernel::PLANAR_STD_Z;
 pub use sdp::SolveStats;
+pub use switching::Switching;
 
 use blocks::{full_coefficients, xy_coefficients, z_coefficients, EdgeParams};
 use kernel::Geometry;
@@ -58,15 +64,24 @@ pub enum Normalisation {
     MaxEntry,
 }
 
-/// Which SDP formulation to solve.
+/// Which SDP formulation and solver to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Method {
-    /// Two independent SDPs (xy and z blocks), recombined exactly.
+    /// `Split` for small formations, `Ipm` from [`AUTO_IPM_FROM`] agents on (both exact;
+    /// `Ipm` is the only one that scales, and the one that supports switching sets).
     #[default]
+    Auto,
+    /// Two independent SDPs (xy and z blocks), recombined exactly, solved with Clarabel.
     Split,
-    /// One SDP on the full interleaved matrix (slower; a cross-check).
+    /// The same two SDPs with the structure-exploiting interior-point solver (`ipm`).
+    Ipm,
+    /// One SDP on the full interleaved matrix with Clarabel (slowest; a cross-check).
     Monolithic,
 }
+
+/// `Method::Auto` uses the interior-point solver from this many agents on. Below it both
+/// agree to 1e-7 relative (tests/design.rs) and Clarabel's split takes well under a second.
+pub const AUTO_IPM_FROM: usize = 12;
 
 impl Normalisation {
     /// The name used in gains files.
@@ -81,7 +96,9 @@ impl Normalisation {
 impl Method {
     pub fn as_str(self) -> &'static str {
         match self {
+            Method::Auto => "auto",
             Method::Split => "split",
+            Method::Ipm => "ipm",
             Method::Monolithic => "monolithic",
         }
     }
@@ -116,10 +133,12 @@ impl FromStr for Method {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
+            "auto" => Ok(Method::Auto),
             "split" => Ok(Method::Split),
+            "ipm" => Ok(Method::Ipm),
             "monolithic" => Ok(Method::Monolithic),
             _ => Err(format!(
-                "unknown method `{s}` (expected \"split\" or \"monolithic\")"
+                "unknown method `{s}` (expected \"auto\", \"split\", \"ipm\" or \"monolithic\")"
             )),
         }
     }
@@ -133,15 +152,22 @@ pub struct DesignOptions {
     pub scale_gain: f64,
     /// k_v = vertical_gain * lambda_min (vertical-offset term gain).
     pub vertical_gain: f64,
+    /// Graphs the one gain set must also work on (besides the formation's own graph).
+    pub switching: Switching,
+    /// Show a progress indicator on stderr for solves longer than a second (only when
+    /// stderr is a terminal).
+    pub progress: bool,
 }
 
 impl Default for DesignOptions {
     fn default() -> Self {
         DesignOptions {
             normalisation: Normalisation::Trace,
-            method: Method::Split,
+            method: Method::Auto,
             scale_gain: 0.2,
             vertical_gain: 0.2,
+            switching: Switching::None,
+            progress: false,
         }
     }
 }
@@ -170,11 +196,26 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
     let n = geometry.n();
     let edges = graph::validated_edges(n, &formation.edges)?;
     graph::check_connected(n, &edges)?;
+    graph::check_degree(n, &edges)?;
+    let extra = opts.switching.graphs(n, &edges)?;
+    let method = match opts.method {
+        Method::Auto if n >= AUTO_IPM_FROM || !extra.is_empty() => Method::Ipm,
+        Method::Auto => Method::Split,
+        m => m,
+    };
+    if !extra.is_empty() && method != Method::Ipm {
+        return Err(DesignError::SwitchingNeedsIpm {
+            method: method.as_str(),
+        });
+    }
 
-    let solved = match opts.method {
+    let mut progress = progress::Progress::new(opts.progress);
+    let solved = match method {
         Method::Split => solve_split(&geometry, &edges)?,
+        Method::Ipm | Method::Auto => solve_split_ipm(&geometry, &edges, &extra, &mut progress)?,
         Method::Monolithic => solve_monolithic(&geometry, &edges)?,
     };
+    progress.finish();
 
     // The SDP matrix A is positive semidefinite; the controller uses Ar = -A.
     let mut ar = -solved.params.assemble(n, &edges);
@@ -188,11 +229,17 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
     let measured = checks::measure(&ar, &geometry, &edges);
     measured.validate()?;
     let lambda_min = measured.lambda_min;
+    let switching: Vec<checks::SubgraphCheck> = extra
+        .iter()
+        .map(|(name, mask)| checks::measure_subgraph(&ar, &geometry, &edges, name, mask))
+        .collect();
     // The recombination (split) and the normalisation are closed forms; if the spectrum of
-    // the assembled matrix disagrees with them, something upstream is wrong.
-    if !((solver_lambda - lambda_min).abs() <= 1e-6 * lambda_min) {
+    // the assembled matrix disagrees with them, something upstream is wrong. With a
+    // switching set the optimum is the worst graph's rate.
+    let worst = switching.iter().map(|s| s.lambda_min).fold(lambda_min, f64::min);
+    if !((solver_lambda - worst).abs() <= 1e-6 * worst) {
         return Err(DesignError::CheckFailed(format!(
-            "lambda_min of Ar is {lambda_min:.6e} but the SDP optimum is {solver_lambda:.6e}"
+            "lambda_min of Ar (worst over its graphs) is {worst:.6e} but the SDP optimum is {solver_lambda:.6e}"
         )));
     }
 
@@ -204,10 +251,12 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
         edges: edges.len(),
         kernel_dim: geometry.kernel_dim(),
         planar: geometry.planar,
-        method: opts.method,
+        method,
         normalisation: opts.normalisation,
         solver_lambda,
         measured,
+        switching,
+        graph: GraphSummary::new(n, &edges),
         solves: solved.stats,
         solve_time,
         total_time: start.elapsed().as_secs_f64(),
@@ -226,13 +275,49 @@ struct Solved {
     stats: Vec<SolveStats>,
 }
 
-/// Two independent SDPs. Per unit of its real trace, the xy block reaches mu_xy and the
+/// One block's optimum: parameters, lambda_min, and the real trace it was normalised to.
+struct BlockOptimum {
+    x: Vec<f64>,
+    lambda: f64,
+    trace: f64,
+    stats: SolveStats,
+}
+
+/// Per unit of its real trace, the xy block reaches mu_xy = lambda_xy / trace_xy and the
 /// z block mu_z; splitting the budget 3n - r so both reach the same level gives
 /// t* = (3n - r) / (1/mu_xy + 1/mu_z), the optimum of the joint problem.
+fn recombine(g: &Geometry, xy: BlockOptimum, z: BlockOptimum) -> Result<Solved, DesignError> {
+    let total = (3 * g.n() - g.kernel_dim()) as f64;
+    let mu_xy = xy.lambda / xy.trace;
+    let mu_z = z.lambda / z.trace;
+    // With a block at lambda <= 0 no split of the budget helps: report that block's value.
+    let t_star = if mu_xy > 0.0 && mu_z > 0.0 {
+        total / (1.0 / mu_xy + 1.0 / mu_z)
+    } else {
+        xy.lambda.min(z.lambda)
+    };
+    if !(t_star > MIN_LAMBDA) {
+        let limited_by = if xy.lambda <= z.lambda { "xy" } else { "z" };
+        return Err(DesignError::NoStabilisingGain {
+            lambda: t_star,
+            limited_by: Some(limited_by),
+        });
+    }
+    // Scale each block so its lambda_min is exactly t*.
+    let sxy = t_star / xy.lambda;
+    let sz = t_star / z.lambda;
+    let axy: Vec<f64> = xy.x.iter().map(|v| v * sxy).collect();
+    let az: Vec<f64> = z.x.iter().map(|v| v * sz).collect();
+    Ok(Solved {
+        params: EdgeParams::from_split(&axy, &az),
+        lambda: t_star,
+        stats: vec![xy.stats, z.stats],
+    })
+}
+
+/// Two independent SDPs with Clarabel.
 fn solve_split(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignError> {
     let n = g.n();
-    let total = (3 * n - g.kernel_dim()) as f64;
-
     let xy_coeffs = xy_coefficients(n, edges);
     let xy_kernel = g.xy_kernel();
     let xy_basis = range_basis(&xy_kernel);
@@ -258,32 +343,96 @@ fn solve_split(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignE
         complement: &z_complement,
         trace: z_complement.ncols() as f64,
     })?;
+    recombine(
+        g,
+        BlockOptimum {
+            x: xy.x,
+            lambda: xy.lambda,
+            trace: xy_complement.ncols() as f64,
+            stats: xy.stats,
+        },
+        BlockOptimum {
+            x: z.x,
+            lambda: z.lambda,
+            trace: z_complement.ncols() as f64,
+            stats: z.stats,
+        },
+    )
+}
 
-    let mu_xy = xy.lambda / xy_complement.ncols() as f64;
-    let mu_z = z.lambda / z_complement.ncols() as f64;
-    // With a block at lambda <= 0 no split of the budget helps: report that block's value.
-    let t_star = if mu_xy > 0.0 && mu_z > 0.0 {
-        total / (1.0 / mu_xy + 1.0 / mu_z)
-    } else {
-        xy.lambda.min(z.lambda)
-    };
-    if !(t_star > MIN_LAMBDA) {
-        let limited_by = if xy.lambda <= z.lambda { "xy" } else { "z" };
-        return Err(DesignError::NoStabilisingGain {
-            lambda: t_star,
-            limited_by: Some(limited_by),
+/// The same two SDPs with the structure-exploiting interior-point solver; `extra` adds one
+/// LMI per switching graph. lambda per block is the smallest over all its graphs,
+/// recomputed from the returned parameters.
+fn solve_split_ipm(
+    g: &Geometry,
+    edges: &[(usize, usize)],
+    extra: &[(String, Vec<bool>)],
+    progress: &mut progress::Progress,
+) -> Result<Solved, DesignError> {
+    let mut blocks = vec![ipm::Block {
+        active: vec![true; edges.len()],
+    }];
+    blocks.extend(extra.iter().map(|(_, mask)| ipm::Block { active: mask.clone() }));
+    let mut out = Vec::new();
+    for (part, block) in [(split_ipm::Part::Xy, "xy"), (split_ipm::Part::Z, "z")] {
+        let start = Instant::now();
+        let pp = split_ipm::PartProblem::new(part, g, edges);
+        let res = pp
+            .solve(&blocks, &mut |it, gap, t| progress.tick(block, it, gap, t))
+            .map_err(|e| {
+                if e.contains("rank-deficient") {
+                    DesignError::KernelConditions { block }
+                } else {
+                    DesignError::Solver {
+                        block,
+                        status: e,
+                        iterations: 0,
+                    }
+                }
+            })?;
+        if res.status == ipm::Status::Infeasible {
+            return Err(DesignError::NoStabilisingGain {
+                lambda: 0.0,
+                limited_by: Some(block),
+            });
+        }
+        if res.status == ipm::Status::Failed {
+            return Err(DesignError::Solver {
+                block,
+                status: "Failed".into(),
+                iterations: res.iterations,
+            });
+        }
+        let lambda = blocks
+            .iter()
+            .map(|b| pp.lambda_min(&pp.matrix(&res.x, &b.active)))
+            .fold(f64::INFINITY, f64::min);
+        let wall = start.elapsed().as_secs_f64();
+        let stats = SolveStats {
+            block,
+            status: format!("{:?}", res.status),
+            iterations: res.iterations,
+            solve_time: wall,
+            wall_time: wall,
+            lmi_size: pp.n - pp.kernel.ncols(),
+            variables: res.x.len() + 1,
+            rel_gap: res.rel_gap,
+            phases: vec![
+                ("schur", res.time_schur),
+                ("kkt", res.time_kkt),
+                ("dense", res.time_dense),
+            ],
+        };
+        out.push(BlockOptimum {
+            x: res.x,
+            lambda,
+            trace: pp.real_trace,
+            stats,
         });
     }
-    // Scale each block so its lambda_min is exactly t*.
-    let sxy = t_star / xy.lambda;
-    let sz = t_star / z.lambda;
-    let axy: Vec<f64> = xy.x.iter().map(|v| v * sxy).collect();
-    let az: Vec<f64> = z.x.iter().map(|v| v * sz).collect();
-    Ok(Solved {
-        params: EdgeParams::from_split(&axy, &az),
-        lambda: t_star,
-        stats: vec![xy.stats, z.stats],
-    })
+    let z = out.pop().expect("z block");
+    let xy = out.pop().expect("xy block");
+    recombine(g, xy, z)
 }
 
 /// One SDP on the interleaved 3n x 3n matrix, LMI of size 3n - r.

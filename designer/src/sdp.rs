@@ -60,6 +60,8 @@ pub struct SolveStats {
     pub variables: usize,
     /// Relative primal-dual objective gap at termination.
     pub rel_gap: f64,
+    /// Where the solver's time went (seconds), when it reports it.
+    pub phases: Vec<(&'static str, f64)>,
 }
 
 pub struct LmiOptimum {
@@ -106,6 +108,7 @@ pub fn maximise_lambda_min(p: &LmiProblem) -> Result<LmiOptimum, DesignError> {
         lmi_size: m,
         variables: d + 1,
         rel_gap: 0.0,
+        phases: Vec::new(),
     };
     if d == 0 || tau_norm < 1e-9 {
         // Only traceless (hence not PSD unless zero) matrices satisfy the kernel

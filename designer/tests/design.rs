@@ -2,7 +2,7 @@
 
 use nalgebra::DMatrix;
 use skein_config::Formation;
-use skein_designer::{design, Design, DesignError, DesignOptions, Method, Normalisation};
+use skein_designer::{design, Design, DesignError, DesignOptions, Method, Normalisation, Switching};
 
 const PYRAMID: [[f64; 3]; 5] = [
     [-0.5, 0.0, 0.0],
@@ -272,8 +272,8 @@ fn rejected(f: &Formation, needle: &str) -> DesignError {
 fn rejections_say_why() {
     let mut rng = Lcg(99);
     let path = Formation::new("path", rng.points(5), &edges(&[(0, 1), (1, 2), (2, 3), (3, 4)])).unwrap();
-    let e = rejected(&path, "no stabilising gain");
-    assert!(matches!(e, DesignError::NoStabilisingGain { .. }));
+    let e = rejected(&path, "agent 0 has 1 neighbour");
+    assert_eq!(e, DesignError::LowDegree { agent: 0, degree: 1 });
 
     let octa = vec![
         [1.0, 0.0, 0.0],
@@ -389,4 +389,221 @@ fn designed_gains_stabilise() {
         assert!(e1 <= bound, "{}: error {e0} -> {e1}, bound {bound}", f.name);
         assert!(e1 < 1e-3 * e0);
     }
+}
+
+fn ipm() -> DesignOptions {
+    opts(Normalisation::Trace, Method::Ipm)
+}
+
+#[test]
+fn ipm_reaches_the_known_optima() {
+    for (f, want) in [(pyramid_wheel(), 0.8653846), (hexagon_ring2(), 0.9285714)] {
+        let d = run(&f, &ipm());
+        assert_eq!(d.report.method, Method::Ipm);
+        let got = d.report.lambda_min();
+        assert!(
+            ((got - want) / want).abs() < 1e-6,
+            "{}: lambda_min {got}, want {want}",
+            f.name
+        );
+        // and against Clarabel's split to 1e-7 relative (the reference's own digits)
+        let s = run(&f, &opts(Normalisation::Trace, Method::Split))
+            .report
+            .lambda_min();
+        assert!(((got - s) / s).abs() < 1e-7, "{}: ipm {got} vs split {s}", f.name);
+    }
+    let mut rng = Lcg(11);
+    for f in [
+        Formation::complete("pyramid", PYRAMID.to_vec()).unwrap(),
+        Formation::complete("rand9", rng.points(9)).unwrap(),
+        Formation::complete("hexagon", hexagon()).unwrap(),
+    ] {
+        let d = run(&f, &ipm());
+        let got = d.report.lambda_min();
+        assert!(
+            (got - 1.0).abs() < 1e-9,
+            "{}: complete graph lambda {got}",
+            f.name
+        );
+    }
+}
+
+/// Random 3D formations with sparse k-nearest-neighbour graphs: the interior-point solver
+/// against Clarabel's split on the same problem.
+#[test]
+fn ipm_agrees_with_clarabel_on_random_sparse_formations() {
+    let mut rng = Lcg(31);
+    for (n, k) in [(10, 4), (14, 5), (18, 4), (24, 6)] {
+        let f = Formation::knn(&format!("rand{n}-knn{k}"), rng.points(n), k).unwrap();
+        let s = match design(&f, &opts(Normalisation::Trace, Method::Split)) {
+            Ok(d) => d.report.lambda_min(),
+            Err(e) => panic!("{}: split: {e}", f.name),
+        };
+        let i = run(&f, &ipm()).report.lambda_min();
+        eprintln!("{}: split {s:.9}, ipm {i:.9}", f.name);
+        assert!(
+            s < 1.0 - 1e-3,
+            "{}: want a genuinely sparse case, got {s}",
+            f.name
+        );
+        assert!(((i - s) / s).abs() < 1e-6, "{}: ipm {i} vs split {s}", f.name);
+    }
+}
+
+#[test]
+fn auto_picks_the_solver_by_size() {
+    let mut rng = Lcg(3);
+    let small = Formation::knn("small", rng.points(8), 4).unwrap();
+    let large = Formation::knn("large", rng.points(skein_designer::AUTO_IPM_FROM), 4).unwrap();
+    assert_eq!(
+        design(&small, &DesignOptions::default()).unwrap().report.method,
+        Method::Split
+    );
+    assert_eq!(
+        design(&large, &DesignOptions::default()).unwrap().report.method,
+        Method::Ipm
+    );
+}
+
+/// A_G = -(Ar restricted to G's edges, diagonal blocks recomputed), checked from scratch.
+fn subgraph_lambda(ar: &DMatrix<f64>, f: &Formation, planar: bool, keep: &[(usize, usize)]) -> f64 {
+    let n = f.points.len();
+    let mut a = DMatrix::<f64>::zeros(3 * n, 3 * n);
+    for &(i, j) in keep {
+        for (p, q) in [(i, j), (j, i)] {
+            for r in 0..3 {
+                for c in 0..3 {
+                    let v = -ar[(3 * p + r, 3 * q + c)];
+                    a[(3 * p + r, 3 * q + c)] = v;
+                    a[(3 * p + r, 3 * p + c)] -= v;
+                }
+            }
+        }
+    }
+    let proj = projector(&kernel(&f.points, planar));
+    let q = {
+        // orthonormal basis of range(I - P)
+        let eig = (DMatrix::identity(3 * n, 3 * n) - &proj).symmetric_eigen();
+        let cols: Vec<usize> = (0..3 * n).filter(|&k| eig.eigenvalues[k] > 0.5).collect();
+        DMatrix::from_fn(3 * n, cols.len(), |r, c| eig.eigenvectors[(r, cols[c])])
+    };
+    // A_G is not symmetric once an edge is missing (the diagonal keeps -sum b); the rate of
+    // d/dt |q|^2 is set by its symmetric part.
+    let s = q.transpose() * a * &q;
+    (0.5 * (&s + s.transpose())).symmetric_eigenvalues().min()
+}
+
+#[test]
+fn switching_gains_are_stable_on_every_graph_of_the_set() {
+    let mut rng = Lcg(77);
+    for f in [
+        Formation::complete("pyramid", PYRAMID.to_vec()).unwrap(),
+        Formation::knn("rand9-knn5", rng.points(9), 5).unwrap(),
+    ] {
+        let o = DesignOptions {
+            switching: Switching::SingleEdgeDropout,
+            ..DesignOptions::default()
+        };
+        let d = run(&f, &o);
+        let plain = run(&f, &DesignOptions::default()).report.lambda_min();
+        assert_eq!(d.report.method, Method::Ipm);
+        assert_eq!(d.report.switching.len(), f.edges.len());
+        // The common rate over the base graph and every dropout graph.
+        let t = d.report.solver_lambda;
+        assert!(d.report.lambda_min() >= t * (1.0 - 1e-9));
+        // One gain set for more graphs can only cost rate.
+        assert!(t <= plain * (1.0 + 1e-6), "{}: {t} > {plain}", f.name);
+        let mut worst = f64::INFINITY;
+        for (drop, check) in f.edges.iter().zip(&d.report.switching) {
+            let keep: Vec<(usize, usize)> = f.edges.iter().filter(|e| *e != drop).cloned().collect();
+            let lam = subgraph_lambda(&d.matrix, &f, false, &keep);
+            eprintln!("{} without {drop:?}: lambda_min(Q^T A_G Q) = {lam:.6}", f.name);
+            assert!(lam > 1e-3 * t, "{} without {drop:?}: lambda {lam}", f.name);
+            assert!(
+                ((lam - check.lambda_min) / lam).abs() < 1e-7,
+                "report {}",
+                check.lambda_min
+            );
+            worst = worst.min(lam);
+        }
+        // The common rate t is attained on the base graph or on one of the dropouts.
+        let base = subgraph_lambda(&d.matrix, &f, false, &f.edges);
+        assert!(
+            (base.min(worst) - t).abs() < 1e-6 * t,
+            "{}: min {} vs t {t}",
+            f.name,
+            base.min(worst)
+        );
+    }
+}
+
+#[test]
+fn more_rejections_say_why() {
+    // Fields are public, so the designer re-checks what Formation::new guarantees.
+    let mut f = pyramid_wheel();
+    f.points.truncate(2);
+    f.edges = vec![(0, 1)];
+    assert_eq!(
+        design(&f, &DesignOptions::default()).unwrap_err(),
+        DesignError::TooFewAgents(2)
+    );
+    let mut f = pyramid_wheel();
+    f.points[3] = f.points[1];
+    let e = rejected(&f, "coincide");
+    assert_eq!(e, DesignError::Duplicate { i: 1, j: 3 });
+
+    // A cycle: every agent has two neighbours, but no gain stabilises it (IPM path too).
+    let mut rng = Lcg(4);
+    let ring = Formation::new(
+        "ring",
+        rng.points(6),
+        &edges(&[(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (0, 5)]),
+    )
+    .unwrap();
+    let e = match design(&ring, &ipm()) {
+        Ok(d) => panic!("ring designed: {}", d.report),
+        Err(e) => e,
+    };
+    assert!(matches!(e, DesignError::NoStabilisingGain { .. }), "{e}");
+    assert!(e.to_string().contains("add edges"), "{e}");
+
+    // Switching: a set member that loses an agent's second neighbour, and the wrong solver.
+    let e = design(
+        &ring_with_chords(),
+        &DesignOptions {
+            switching: Switching::SingleEdgeDropout,
+            ..DesignOptions::default()
+        },
+    )
+    .unwrap_err();
+    assert!(matches!(e, DesignError::SwitchingGraph { .. }), "{e}");
+    assert!(
+        e.to_string().contains("without (0, 1)") && e.to_string().contains("1 neighbour"),
+        "{e}"
+    );
+    let e = design(
+        &Formation::complete("pyramid", PYRAMID.to_vec()).unwrap(),
+        &DesignOptions {
+            switching: Switching::SingleEdgeDropout,
+            method: Method::Split,
+            ..DesignOptions::default()
+        },
+    )
+    .unwrap_err();
+    assert_eq!(e, DesignError::SwitchingNeedsIpm { method: "split" });
+    for e in [e, DesignError::TooFewAgents(2)] {
+        assert!(!e.to_string().contains('\n'));
+    }
+}
+
+/// Agent 0 has exactly two neighbours (1 and 5); everyone else has more.
+fn ring_with_chords() -> Formation {
+    let mut rng = Lcg(8);
+    let mut e = vec![[0, 1], [0, 5]];
+    for i in 1..6 {
+        for j in i + 1..6 {
+            e.push([i, j]);
+        }
+    }
+    Formation::new("ring-chords", rng.points(6), &e).unwrap()
 }

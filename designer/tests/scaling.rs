@@ -55,3 +55,26 @@ fn knn6_timings() {
         }
     }
 }
+
+#[test]
+#[ignore]
+fn ipm_knn6_timings() {
+    let sizes: Vec<usize> = std::env::var("SIZES")
+        .unwrap_or_else(|_| "50,100,200".into())
+        .split(',')
+        .map(|s| s.parse().unwrap())
+        .collect();
+    for n in sizes {
+        let f = knn_formation(n, 6, 2024 + n as u64);
+        match design(
+            &f,
+            &DesignOptions {
+                method: Method::Ipm,
+                ..DesignOptions::default()
+            },
+        ) {
+            Ok(d) => eprintln!("{}\n", d.report),
+            Err(e) => eprintln!("{} ipm: {e}\n", f.name),
+        }
+    }
+}

@@ -1,0 +1,955 @@
+//! A primal-dual interior-point method for the edge-parameter SDPs, in Schur-complement
+//! form (the SDPT3/DSDP family): HKM search direction, Mehrotra predictor-corrector.
+//!
+//! Why a dedicated solver: Clarabel (and every generic conic IPM with a MOSEK-like KKT)
+//! stores each PSD cone's scaling as a dense svec x svec block, so one iteration costs
+//! O(m^6) for an m x m LMI; that is what stops the split form near n = 50. Here every data
+//! matrix is an edge term U_e m U_e^T with U_e = [e_i, e_j] and m a fixed 2 x 2 pattern, so
+//! the Schur matrix entries
+//!
+//! ```text
+//!   M_kl = Re tr(A_k X A_l S^{-1}) = Re tr(m_k X[e, f] m_l S^{-1}[f, e])
+//! ```
+//!
+//! need only 2 x 2 blocks of X and S^{-1}: forming M costs O(|E|^2), and everything else is
+//! dense n x n or Schur-sized linear algebra, O(n^3) per iteration in all.
+//!
+//! The problem, with y = (x, t), one LMI block per graph in the set (block 0 is the base):
+//!
+//! ```text
+//!   maximise t   s.t.   S_b = K K^* + Pi A_b(x) Pi - t Pi  >= 0   for every block b,
+//!                       E x = f   (kernel rows A(x) K = 0 and the trace row)
+//! ```
+//!
+//! with K an orthonormal basis of the kernel (complex n x r) and Pi = I - K K^*. S_b >= 0
+//! is exactly Q^* A_b(x) Q >= t I for any orthonormal basis Q of range(Pi), without ever
+//! forming Q; the K K^* term is a constant identity block that keeps S_b invertible. The
+//! LMI matrices are Hermitian: the xy block is solved as the n x n Hermitian H (half the
+//! size of its real 2n x 2n form, about 4x fewer flops), the z block as a real matrix
+//! stored with zero imaginary parts.
+//!
+//! The iterates stay dual feasible (S is rebuilt from y each step, so A^T y + S = C
+//! exactly); the primal X and the equalities E y = f are reached by the Newton steps. Step
+//! lengths come from Lanczos on L^{-1} dX L^{-*}, confirmed by a Cholesky factorisation.
+
+use std::time::Instant;
+
+use faer::linalg::matmul::matmul;
+use faer::linalg::solvers::DenseSolveCore;
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
+use faer::{c64, Accum, Mat, Par, Side};
+use rayon::prelude::*;
+
+/// A 2 x 2 Hermitian coefficient pattern on the node pair (i, j) of an edge.
+pub type Pattern = [[c64; 2]; 2];
+
+/// One LMI block: the graph's edges that carry gain in it.
+pub struct Block {
+    /// Per edge of the problem, whether it is present in this block's graph.
+    pub active: Vec<bool>,
+}
+
+pub struct Problem<'a> {
+    /// Number of nodes; the LMI matrices are n x n.
+    pub n: usize,
+    /// Undirected edges (i < j).
+    pub edges: &'a [(usize, usize)],
+    /// Variables per edge, each with its pattern; variable index = edge * patterns.len() + s.
+    pub patterns: &'a [Pattern],
+    /// Orthonormal basis of the kernel, n x r.
+    pub kernel: &'a Mat<c64>,
+    pub blocks: &'a [Block],
+    /// Equality rows on x (p x k, k = edges * patterns), right-hand sides f.
+    pub eq: &'a Mat<f64>,
+    pub eq_rhs: &'a [f64],
+    /// Optional change of variables x = T u (sparse columns of T, over x indices) that
+    /// satisfies some equalities by construction; `eq` then holds only the others. The
+    /// Newton systems are solved for u: M' = T^T M T, E' = E T, which shrinks both.
+    pub transform: Option<&'a [Vec<(usize, f64)>]>,
+}
+
+/// x = T u with t carried through as the last coordinate.
+struct Reduce<'a> {
+    cols: Option<&'a [Vec<(usize, f64)>]>,
+    k: usize,
+}
+
+impl Reduce<'_> {
+    fn dim(&self) -> usize {
+        self.cols.map_or(self.k, |c| c.len()) + 1
+    }
+    /// Full-space vector from reduced coordinates.
+    fn expand(&self, u: &[f64]) -> Vec<f64> {
+        let Some(cols) = self.cols else { return u.to_vec() };
+        let mut x = vec![0.0; self.k + 1];
+        for (c, col) in cols.iter().enumerate() {
+            for &(i, v) in col {
+                x[i] += v * u[c];
+            }
+        }
+        x[self.k] = u[cols.len()];
+        x
+    }
+    /// T^T v.
+    fn restrict(&self, v: &[f64]) -> Vec<f64> {
+        let Some(cols) = self.cols else { return v.to_vec() };
+        let mut out: Vec<f64> = cols.iter().map(|col| col.iter().map(|&(i, c)| c * v[i]).sum()).collect();
+        out.push(v[self.k]);
+        out
+    }
+    /// T^T M T for symmetric M (full space).
+    fn sandwich(&self, m: Mat<f64>) -> Mat<f64> {
+        let Some(cols) = self.cols else { return m };
+        let md = self.dim();
+        let full = m.nrows();
+        let t_col = [(self.k, 1.0)];
+        let col_of = |c: usize| -> &[(usize, f64)] {
+            if c < cols.len() {
+                &cols[c]
+            } else {
+                &t_col
+            }
+        };
+        // M T, column by column (columns of T are short).
+        let mut mt = Mat::<f64>::zeros(full, md);
+        for c in 0..md {
+            for &(i, v) in col_of(c) {
+                let src = m.col_as_slice(i);
+                let dst = mt.col_as_slice_mut(c);
+                dst.iter_mut().zip(src).for_each(|(d, s)| *d += v * s);
+            }
+        }
+        drop(m);
+        let mut out = Mat::<f64>::zeros(md, md);
+        for c in 0..md {
+            let col = mt.col_as_slice(c);
+            for r in 0..md {
+                out[(r, c)] = col_of(r).iter().map(|&(i, v)| v * col[i]).sum();
+            }
+        }
+        out
+    }
+    /// E T.
+    fn right(&self, e: &Mat<f64>) -> Mat<f64> {
+        let Some(cols) = self.cols else { return e.clone() };
+        let md = self.dim();
+        Mat::from_fn(e.nrows(), md, |r, c| {
+            if c < cols.len() {
+                cols[c].iter().map(|&(i, v)| v * e[(r, i)]).sum()
+            } else {
+                e[(r, self.k)]
+            }
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    Solved,
+    /// Stopped early (step failure or iteration limit) with a small but not tiny gap.
+    AlmostSolved,
+    /// The equalities E x = f have no solution: no gain satisfies the kernel conditions with
+    /// the required trace (the graph leaves only zero-trace, hence no PSD, solutions).
+    Infeasible,
+    Failed,
+}
+
+pub struct Outcome {
+    pub x: Vec<f64>,
+    pub status: Status,
+    pub iterations: u32,
+    pub rel_gap: f64,
+    /// Where the time went, seconds: forming the Schur matrix, factorising/solving the KKT
+    /// system, and the dense n x n work (inverses, products, step lengths).
+    pub time_schur: f64,
+    pub time_kkt: f64,
+    pub time_dense: f64,
+}
+
+/// Relative gap and feasibility at which to stop. Tighter than Clarabel's 1e-8 so that the
+/// complete-graph closed form holds to 1e-9 in lambda.
+const TOL: f64 = 1e-10;
+/// Primal residual |b - A(X) - E^T w|: X only certifies the bound, y (always feasible after
+/// the final equality clean-up) is the answer, so this can be looser.
+const TOL_PRIMAL: f64 = 1e-7;
+/// Stop with `AlmostSolved` if progress stalls below this gap.
+const TOL_ALMOST: f64 = 1e-7;
+const MAX_ITER: u32 = 80;
+/// Fraction of the way to the boundary of the PSD cone a step may go.
+const STEP_FRACTION: f64 = 0.98;
+const LANCZOS_STEPS: usize = 40;
+
+fn c(re: f64) -> c64 {
+    c64::new(re, 0.0)
+}
+
+/// Iteration callback: (iteration, relative gap, t).
+pub type Progress<'a> = &'a mut dyn FnMut(u32, f64, f64);
+
+pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
+    let n = p.n;
+    let nv = p.patterns.len();
+    let k = p.edges.len() * nv;
+    let m = k + 1; // + t
+    let nb = p.blocks.len();
+    let kk = p.kernel;
+    if p.eq.ncols() != k || p.eq.nrows() != p.eq_rhs.len() {
+        return Err("equality rows do not match the variables".into());
+    }
+    // Equality rows sorted by their first nonzero column (see Kkt::factor); the order of
+    // the rows is otherwise irrelevant (w is internal).
+    let order: Vec<usize> = (0..p.eq.nrows()).collect();
+    let eq = Mat::<f64>::from_fn(
+        order.len(),
+        m,
+        |r, c| if c < k { p.eq[(order[r], c)] } else { 0.0 },
+    );
+    let eq_rhs: Vec<f64> = order.iter().map(|&r| p.eq_rhs[r]).collect();
+    let reduce = Reduce { cols: p.transform, k };
+    let eq_red = reduce.right(&eq);
+    let starts: Vec<usize> = (0..eq_red.nrows())
+        .map(|r| (0..eq_red.ncols()).find(|&c| eq_red[(r, c)] != 0.0).unwrap_or(0))
+        .collect();
+    // Rows must stay sorted by start for the grouped KKT products.
+    let mut order2: Vec<usize> = (0..eq_red.nrows()).collect();
+    order2.sort_by_key(|&r| starts[r]);
+    let eq = Mat::<f64>::from_fn(order2.len(), m, |r, c| eq[(order2[r], c)]);
+    let eq_red = Mat::<f64>::from_fn(order2.len(), eq_red.ncols(), |r, c| eq_red[(order2[r], c)]);
+    let eq_rhs: Vec<f64> = order2.iter().map(|&r| eq_rhs[r]).collect();
+    let starts: Vec<usize> = order2.iter().map(|&r| starts[r]).collect();
+
+    let mut times = [0.0f64; 3];
+    // Dual-feasible start: x = 0, t = -1 gives S = K K^* + Pi = I.
+    let mut y = vec![0.0; m];
+    y[k] = -1.0;
+    let mut xs: Vec<Mat<c64>> = (0..nb).map(|_| Mat::identity(n, n)).collect();
+    let mut w = vec![0.0; eq.nrows()];
+    let total_dim = (nb * n) as f64;
+    let b_norm = 1.0;
+    let f_norm = eq_rhs.iter().map(|v| v * v).sum::<f64>().sqrt();
+
+    let trace = std::env::var_os("SKEIN_IPM_TRACE").is_some();
+    let mut status = Status::Failed;
+    let mut gaps: Vec<f64> = Vec::new();
+    let mut dinfs: Vec<f64> = Vec::new();
+    let mut it = 0;
+    let mut rel_gap = f64::INFINITY;
+    let mut best: Option<(Vec<f64>, f64)> = None;
+    let mut kkt_last: Option<Kkt> = None;
+    while it < MAX_ITER {
+        let td = Instant::now();
+        let ss: Vec<Mat<c64>> = (0..nb).map(|b| slack(p, b, &y)).collect();
+        let mut ys = Vec::with_capacity(nb); // S^{-1}
+        for s in &ss {
+            let llt = s
+                .llt(Side::Lower)
+                .map_err(|_| "dual slack lost definiteness".to_string())?;
+            ys.push(llt.inverse());
+        }
+        let gap: f64 = (0..nb).map(|b| re_inner(&xs[b], &ss[b])).sum();
+        let mu = gap / total_dim;
+        let t = y[k];
+        // Primal residual b - A(X) - E^T w, equality residual f - E y.
+        let ax = apply_a(p, &xs.iter().map(|x| project(x, kk)).collect::<Vec<_>>());
+        let mut rp_full: Vec<f64> = (0..m).map(|i| -ax[i]).collect();
+        rp_full[k] += 1.0;
+        let mut rp = reduce.restrict(&rp_full);
+        for (r, &wr) in w.iter().enumerate() {
+            for (i, v) in rp.iter_mut().enumerate() {
+                *v -= eq_red[(r, i)] * wr;
+            }
+        }
+        let re: Vec<f64> = (0..eq.nrows())
+            .map(|r| eq_rhs[r] - (0..m).map(|i| eq[(r, i)] * y[i]).sum::<f64>())
+            .collect();
+        let pinf = norm(&rp) / (1.0 + b_norm);
+        let dinf = norm(&re) / (1.0 + f_norm);
+        rel_gap = gap / (1.0 + t.abs());
+        progress(it, rel_gap, t);
+        if trace {
+            eprintln!(
+                "ipm it {it:2}: t {t:.12} gap {rel_gap:.2e} pinf {pinf:.2e} dinf {dinf:.2e} mu {mu:.2e}"
+            );
+        }
+        if dinf < 1e-9 && pinf < 1e-6 && rel_gap < 1e-6 {
+            best = Some((y.clone(), rel_gap));
+        }
+        if rel_gap < TOL && pinf < TOL_PRIMAL && dinf < TOL {
+            status = Status::Solved;
+            break;
+        }
+        // Full dual steps satisfy the (linear) equalities exactly, so a residual that stays
+        // put is an inconsistent system, not slow progress.
+        dinfs.push(dinf);
+        if dinfs.len() > 10 && dinf > 1e-4 && dinf > 0.9 * dinfs[dinfs.len() - 6] {
+            status = Status::Infeasible;
+            break;
+        }
+        // Rounding in the Schur system limits how far the gap can fall; once it is small
+        // and has stopped falling, more iterations only burn time.
+        gaps.push(rel_gap);
+        if gaps.len() > 5 && rel_gap < 1e-8 && rel_gap > 0.7 * gaps[gaps.len() - 6] {
+            break;
+        }
+
+        let xt: Vec<Mat<c64>> = xs.iter().map(|x| project(x, kk)).collect();
+        // Pi S^{-1}, for the products with the sparse steps dS = Pi D Pi.
+        let pys: Vec<Mat<c64>> = ys
+            .iter()
+            .map(|y| {
+                let mut py = y.clone();
+                let ky = kk.adjoint() * y;
+                matmul(&mut py, Accum::Add, kk, &ky, c(-1.0), Par::Seq);
+                py
+            })
+            .collect();
+        let yt: Vec<Mat<c64>> = ys.iter().map(|y| project(y, kk)).collect();
+        times[2] += td.elapsed().as_secs_f64();
+        let tsch = Instant::now();
+        let schur = reduce.sandwich(schur_matrix(p, &xt, &yt));
+        times[0] += tsch.elapsed().as_secs_f64();
+        let tk = Instant::now();
+        let kkt = match Kkt::factor(schur, &eq_red, &starts) {
+            Ok(f) => f,
+            Err(e) => {
+                if best.is_some() {
+                    break;
+                }
+                return Err(e);
+            }
+        };
+        times[1] += tk.elapsed().as_secs_f64();
+
+        // Predictor (sigma = 0).
+        let td = Instant::now();
+        let ay = apply_a(p, &yt);
+        let mut r1 = vec![0.0; m];
+        r1[k] = 1.0;
+        let (du_a, _) = kkt.solve(&reduce.restrict(&r1), &re);
+        let dy_a = reduce.expand(&du_a);
+        let ds_a: Vec<Mat<c64>> = (0..nb).map(|b| slack_step(p, b, &dy_a)).collect();
+        let dx_a: Vec<Mat<c64>> = (0..nb)
+            .map(|b| primal_step(p, b, &dy_a, &xs[b], &ys[b], &pys[b], 0.0, None))
+            .collect();
+        let ap_a = (0..nb)
+            .map(|b| max_step(&xs[b], &dx_a[b]))
+            .fold(f64::INFINITY, f64::min)
+            .min(1.0);
+        let ad_a = (0..nb)
+            .map(|b| max_step(&ss[b], &ds_a[b]))
+            .fold(f64::INFINITY, f64::min)
+            .min(1.0);
+        let gap_a: f64 = (0..nb)
+            .map(|b| {
+                let xa = &xs[b] + &dx_a[b] * faer::Scale(c64::new(ap_a, 0.0));
+                let sa = &ss[b] + &ds_a[b] * faer::Scale(c64::new(ad_a, 0.0));
+                re_inner(&xa, &sa)
+            })
+            .sum();
+        let sigma = (gap_a / gap).clamp(0.0, 1.0).powi(3);
+
+        // Corrector: centring sigma*mu and the second-order term dX_a dS_a S^{-1}.
+        let corr: Vec<Mat<c64>> = (0..nb)
+            .map(|b| hermitian_part(&times_step(p, b, &dy_a, &dx_a[b], &pys[b])))
+            .collect();
+        let acorr = apply_a(p, &corr.iter().map(|v| project(v, kk)).collect::<Vec<_>>());
+        let r1: Vec<f64> = (0..m)
+            .map(|i| if i == k { 1.0 } else { 0.0 } - sigma * mu * ay[i] + acorr[i])
+            .collect();
+        times[2] += td.elapsed().as_secs_f64();
+        let tk = Instant::now();
+        let (du, w_full) = kkt.solve(&reduce.restrict(&r1), &re);
+        let dy = reduce.expand(&du);
+        times[1] += tk.elapsed().as_secs_f64();
+        let td = Instant::now();
+        let ds: Vec<Mat<c64>> = (0..nb).map(|b| slack_step(p, b, &dy)).collect();
+        let dx: Vec<Mat<c64>> = (0..nb)
+            .map(|b| primal_step(p, b, &dy, &xs[b], &ys[b], &pys[b], sigma * mu, Some(&corr[b])))
+            .collect();
+        let mut ap = (0..nb)
+            .map(|b| max_step(&xs[b], &dx[b]))
+            .fold(f64::INFINITY, f64::min);
+        let mut ad = (0..nb)
+            .map(|b| max_step(&ss[b], &ds[b]))
+            .fold(f64::INFINITY, f64::min);
+        ap = (STEP_FRACTION * ap).min(1.0);
+        ad = (STEP_FRACTION * ad).min(1.0);
+
+        // Confirm the steps by factorising; Lanczos may overestimate the boundary.
+        let mut new_x: Vec<Mat<c64>>;
+        loop {
+            new_x = (0..nb)
+                .map(|b| &xs[b] + &dx[b] * faer::Scale(c64::new(ap, 0.0)))
+                .collect();
+            if new_x.iter().all(|x| x.llt(Side::Lower).is_ok()) || ap < 1e-12 {
+                break;
+            }
+            ap *= 0.7;
+        }
+        let mut new_y: Vec<f64>;
+        loop {
+            new_y = (0..m).map(|i| y[i] + ad * dy[i]).collect();
+            if (0..nb).all(|b| slack(p, b, &new_y).llt(Side::Lower).is_ok()) || ad < 1e-12 {
+                break;
+            }
+            ad *= 0.7;
+        }
+        times[2] += td.elapsed().as_secs_f64();
+        it += 1;
+        if ap < 1e-10 && ad < 1e-10 {
+            kkt_last = Some(kkt);
+            break; // stalled
+        }
+        xs = new_x;
+        y = new_y;
+        for (wi, wf) in w.iter_mut().zip(&w_full) {
+            *wi += ap * (wf - *wi);
+        }
+        kkt_last = Some(kkt);
+    }
+    if status == Status::Infeasible {
+        return Ok(Outcome {
+            x: vec![0.0; k],
+            status,
+            iterations: it,
+            rel_gap,
+            time_schur: times[0],
+            time_kkt: times[1],
+            time_dense: times[2],
+        });
+    }
+    if status != Status::Solved {
+        match best {
+            Some((yb, g)) if g < TOL_ALMOST => {
+                y = yb;
+                rel_gap = g;
+                status = Status::AlmostSolved;
+            }
+            _ => {
+                return Ok(Outcome {
+                    x: y[..k].to_vec(),
+                    status: Status::Failed,
+                    iterations: it,
+                    rel_gap,
+                    time_schur: times[0],
+                    time_kkt: times[1],
+                    time_dense: times[2],
+                });
+            }
+        }
+    }
+    // Make E x = f hold to rounding: the smallest M-norm correction, with the last factors.
+    if let Some(kkt) = &kkt_last {
+        let re: Vec<f64> = (0..eq.nrows())
+            .map(|r| eq_rhs[r] - (0..m).map(|i| eq[(r, i)] * y[i]).sum::<f64>())
+            .collect();
+        let (du, _) = kkt.solve(&vec![0.0; reduce.dim()], &re);
+        let dy = reduce.expand(&du);
+        for i in 0..k {
+            y[i] += dy[i];
+        }
+    }
+    Ok(Outcome {
+        x: y[..k].to_vec(),
+        status,
+        iterations: it,
+        rel_gap,
+        time_schur: times[0],
+        time_kkt: times[1],
+        time_dense: times[2],
+    })
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|a| a * a).sum::<f64>().sqrt()
+}
+
+/// Re tr(A B) for Hermitian A, B.
+fn re_inner(a: &Mat<c64>, b: &Mat<c64>) -> f64 {
+    let n = a.nrows();
+    let mut s = 0.0;
+    for j in 0..n {
+        let ca = a.col_as_slice(j);
+        let cb = b.col_as_slice(j);
+        for i in 0..n {
+            // tr(AB) = sum_ij A_ij B_ji = sum_ij A_ij conj(B_ij)
+            s += ca[i].re * cb[i].re + ca[i].im * cb[i].im;
+        }
+    }
+    s
+}
+
+fn hermitian_part(v: &Mat<c64>) -> Mat<c64> {
+    let n = v.nrows();
+    Mat::from_fn(n, n, |i, j| (v[(i, j)] + v[(j, i)].conj()) * 0.5)
+}
+
+/// Pi V Pi for Hermitian V, Pi = I - K K^*.
+fn project(v: &Mat<c64>, k: &Mat<c64>) -> Mat<c64> {
+    let vk = v * k; // n x r
+    let kvk = k.adjoint() * &vk; // r x r
+    let mut out = v.clone();
+    // out -= K (VK)^* + (VK) K^* - K (K^* V K) K^*
+    let kkvk = k * &kvk;
+    matmul(&mut out, Accum::Add, k, vk.adjoint(), c(-1.0), Par::Seq);
+    matmul(&mut out, Accum::Add, &vk, k.adjoint(), c(-1.0), Par::Seq);
+    matmul(&mut out, Accum::Add, &kkvk, k.adjoint(), c(1.0), Par::Seq);
+    out
+}
+
+/// A_b(x) as a dense n x n matrix (edge terms only, no projection).
+fn edge_matrix(p: &Problem, b: usize, y: &[f64]) -> Mat<c64> {
+    let nv = p.patterns.len();
+    let mut a = Mat::<c64>::zeros(p.n, p.n);
+    for (e, &(i, j)) in p.edges.iter().enumerate() {
+        if !p.blocks[b].active[e] {
+            continue;
+        }
+        let idx = [i, j];
+        for (s, pat) in p.patterns.iter().enumerate() {
+            let v = y[e * nv + s];
+            if v == 0.0 {
+                continue;
+            }
+            for r in 0..2 {
+                for cc in 0..2 {
+                    a[(idx[r], idx[cc])] += pat[r][cc] * v;
+                }
+            }
+        }
+    }
+    a
+}
+
+/// S_b(y) = K K^* + Pi A_b(x) Pi - t Pi.
+fn slack(p: &Problem, b: usize, y: &[f64]) -> Mat<c64> {
+    let n = p.n;
+    let t = y[y.len() - 1];
+    let mut s = edge_matrix(p, b, y);
+    for i in 0..n {
+        s[(i, i)] -= c(t);
+    }
+    let mut s = project(&s, p.kernel);
+    matmul(&mut s, Accum::Add, p.kernel, p.kernel.adjoint(), c(1.0), Par::Seq);
+    s
+}
+
+/// The change of S_b along dy: Pi A_b(dx) Pi - dt Pi.
+fn slack_step(p: &Problem, b: usize, dy: &[f64]) -> Mat<c64> {
+    let n = p.n;
+    let dt = dy[dy.len() - 1];
+    let mut s = edge_matrix(p, b, dy);
+    for i in 0..n {
+        s[(i, i)] -= c(dt);
+    }
+    project(&s, p.kernel)
+}
+
+/// HKM primal direction: dX = sigma_mu S^{-1} - X - herm(X dS S^{-1}) - corr.
+#[allow(clippy::too_many_arguments)]
+fn primal_step(
+    p: &Problem,
+    b: usize,
+    dy: &[f64],
+    x: &Mat<c64>,
+    sinv: &Mat<c64>,
+    py: &Mat<c64>,
+    sigma_mu: f64,
+    corr: Option<&Mat<c64>>,
+) -> Mat<c64> {
+    let h = hermitian_part(&times_step(p, b, dy, x, py));
+    let mut out = sinv * faer::Scale(c64::new(sigma_mu, 0.0)) - x - h;
+    if let Some(cr) = corr {
+        out -= cr;
+    }
+    out
+}
+
+/// left * dS_b * S^{-1} for dS_b = Pi D Pi along dy, with D = A_b(dx) - dt I sparse (the
+/// diagonal plus one entry pair per edge): (left Pi) D costs O(n |E|), leaving one dense
+/// product with Pi S^{-1} instead of two.
+fn times_step(p: &Problem, b: usize, dy: &[f64], left: &Mat<c64>, py: &Mat<c64>) -> Mat<c64> {
+    let n = p.n;
+    let nv = p.patterns.len();
+    let kk = p.kernel;
+    let lk = left * kk;
+    let mut lp = left.clone();
+    matmul(&mut lp, Accum::Add, &lk, kk.adjoint(), c(-1.0), Par::Seq);
+    let dt = dy[dy.len() - 1];
+    let mut diag = vec![c(-dt); n];
+    let mut t = Mat::<c64>::zeros(n, n);
+    for (e, &(i, j)) in p.edges.iter().enumerate() {
+        if !p.blocks[b].active[e] {
+            continue;
+        }
+        let mut off = [[c(0.0); 2]; 2];
+        for (s_, pat) in p.patterns.iter().enumerate() {
+            let v = dy[e * nv + s_];
+            for r in 0..2 {
+                for cc in 0..2 {
+                    off[r][cc] += pat[r][cc] * v;
+                }
+            }
+        }
+        diag[i] += off[0][0];
+        diag[j] += off[1][1];
+        // column j gets lp[:, i] D[i, j]; column i gets lp[:, j] D[j, i]
+        for (dst, src, v) in [(j, i, off[0][1]), (i, j, off[1][0])] {
+            if v == c(0.0) {
+                continue;
+            }
+            for r in 0..n {
+                let add = lp[(r, src)] * v;
+                t[(r, dst)] += add;
+            }
+        }
+    }
+    for (j, &dj) in diag.iter().enumerate() {
+        for r in 0..n {
+            let add = lp[(r, j)] * dj;
+            t[(r, j)] += add;
+        }
+    }
+    let mut out = Mat::<c64>::zeros(n, n);
+    matmul(&mut out, Accum::Replace, &t, py, c(1.0), Par::rayon(0));
+    out
+}
+
+/// A(V) for projected Hermitian V_b (one per block): component k is -Re tr(M_k V) summed
+/// over the blocks where edge k is active, component t is Re tr(V) summed over blocks.
+fn apply_a(p: &Problem, vs: &[Mat<c64>]) -> Vec<f64> {
+    let nv = p.patterns.len();
+    let k = p.edges.len() * nv;
+    let mut out = vec![0.0; k + 1];
+    for (b, v) in vs.iter().enumerate() {
+        for (e, &(i, j)) in p.edges.iter().enumerate() {
+            if !p.blocks[b].active[e] {
+                continue;
+            }
+            let idx = [i, j];
+            for (s, pat) in p.patterns.iter().enumerate() {
+                let mut acc = 0.0;
+                for r in 0..2 {
+                    for cc in 0..2 {
+                        // tr(M V) = sum_rc M[r, c] V[c, r]
+                        acc += (pat[r][cc] * v[(idx[cc], idx[r])]).re;
+                    }
+                }
+                out[e * nv + s] -= acc;
+            }
+        }
+        out[k] += (0..p.n).map(|i| v[(i, i)].re).sum::<f64>();
+    }
+    out
+}
+
+/// The Schur matrix M_kl = sum_b Re tr(A_k X_b A_l S_b^{-1}) with projected X~, Y~.
+fn schur_matrix(p: &Problem, xt: &[Mat<c64>], yt: &[Mat<c64>]) -> Mat<f64> {
+    let nv = p.patterns.len();
+    let ne = p.edges.len();
+    let k = ne * nv;
+    let m = k + 1;
+    let mut data = vec![0.0f64; m * m]; // column-major
+    for (b, (x, yy)) in xt.iter().zip(yt).enumerate() {
+        let active = &p.blocks[b].active;
+        // Columns of edge e (nv of them), rows of edges f <= e.
+        data[..k * m]
+            .par_chunks_mut(nv * m)
+            .enumerate()
+            .for_each(|(e, cols)| {
+                if !active[e] {
+                    return;
+                }
+                let (i, j) = p.edges[e];
+                let (xi, xj) = (x.col_as_slice(i), x.col_as_slice(j));
+                let (yi, yj) = (yy.col_as_slice(i), yy.col_as_slice(j));
+                for f in 0..=e {
+                    if !active[f] {
+                        continue;
+                    }
+                    let (pp, q) = p.edges[f];
+                    // X~[e, f] (rows i, j; cols p, q) = conj of columns i, j at p, q.
+                    let xef = [[xi[pp].conj(), xi[q].conj()], [xj[pp].conj(), xj[q].conj()]];
+                    // S^{-1}[f, e] (rows p, q; cols i, j)
+                    let yfe = [[yi[pp], yj[pp]], [yi[q], yj[q]]];
+                    for (s2, ml) in p.patterns.iter().enumerate() {
+                        // Z = xef * ml * yfe
+                        let z = mul2(&mul2(&xef, ml), &yfe);
+                        for (s1, mk) in p.patterns.iter().enumerate() {
+                            let v = (mk[0][0] * z[0][0]
+                                + mk[0][1] * z[1][0]
+                                + mk[1][0] * z[0][1]
+                                + mk[1][1] * z[1][1])
+                                .re;
+                            cols[s1 * m + f * nv + s2] += v;
+                        }
+                    }
+                }
+            });
+        // The t row/column: M_kt = -Re tr(M_k X~ Y~), M_tt = Re tr(X~ Y~).
+        let wmat = x * yy;
+        for (e, &(i, j)) in p.edges.iter().enumerate() {
+            if !active[e] {
+                continue;
+            }
+            let idx = [i, j];
+            for (s, pat) in p.patterns.iter().enumerate() {
+                let mut acc = 0.0;
+                for r in 0..2 {
+                    for cc in 0..2 {
+                        acc += (pat[r][cc] * wmat[(idx[cc], idx[r])]).re;
+                    }
+                }
+                data[(e * nv + s) * m + k] -= acc;
+            }
+        }
+        data[k * m + k] += (0..p.n).map(|i| wmat[(i, i)].re).sum::<f64>();
+    }
+    // Mirror the lower triangle (rows f <= e were filled in column e) and the t row.
+    let mut out = Mat::<f64>::zeros(m, m);
+    for col in 0..m {
+        for row in 0..m {
+            let v = if col < k && row < k {
+                if row <= col {
+                    data[col * m + row]
+                } else {
+                    data[row * m + col]
+                }
+            } else if col < k {
+                // row == k
+                data[col * m + k]
+            } else if row < k {
+                data[row * m + k]
+            } else {
+                data[k * m + k]
+            };
+            out[(row, col)] = v;
+        }
+    }
+    out
+}
+
+/// Split sorted column starts into about 16 contiguous groups.
+fn group_bounds(starts: &[usize]) -> Vec<(usize, usize)> {
+    let p = starts.len();
+    let size = p.div_ceil(16).max(1);
+    (0..p).step_by(size).map(|c0| (c0, (c0 + size).min(p))).collect()
+}
+
+fn mul2(a: &[[c64; 2]; 2], b: &[[c64; 2]; 2]) -> [[c64; 2]; 2] {
+    [
+        [
+            a[0][0] * b[0][0] + a[0][1] * b[1][0],
+            a[0][0] * b[0][1] + a[0][1] * b[1][1],
+        ],
+        [
+            a[1][0] * b[0][0] + a[1][1] * b[1][0],
+            a[1][0] * b[0][1] + a[1][1] * b[1][1],
+        ],
+    ]
+}
+
+/// Largest alpha with X + alpha D >= 0 (infinity if D >= 0 on X's scale), from the
+/// smallest eigenvalue of L^{-1} D L^{-*}, X = L L^*. Small blocks use a dense eigensolver;
+/// larger ones Lanczos, whose Ritz value can only overestimate the step, which the caller's
+/// Cholesky check then catches.
+fn max_step(x: &Mat<c64>, d: &Mat<c64>) -> f64 {
+    let n = x.nrows();
+    let Ok(llt) = x.llt(Side::Lower) else {
+        return 0.0;
+    };
+    let l = llt.L();
+    let lam = if n <= 2 * LANCZOS_STEPS {
+        let mut z = d.clone();
+        solve_lower_triangular_in_place(l, z.as_mut(), Par::Seq);
+        let mut bm = z.adjoint().to_owned();
+        solve_lower_triangular_in_place(l, bm.as_mut(), Par::Seq);
+        let bm = hermitian_part(&bm);
+        match bm.self_adjoint_eigenvalues(Side::Lower) {
+            Ok(ev) => ev.iter().cloned().fold(f64::INFINITY, f64::min),
+            Err(_) => return 0.0,
+        }
+    } else {
+        lanczos_min(n, |v| {
+            let mut u = v.clone();
+            solve_upper_triangular_in_place(l.adjoint(), u.as_mut(), Par::Seq);
+            let mut wv = d * &u;
+            solve_lower_triangular_in_place(l, wv.as_mut(), Par::Seq);
+            wv
+        })
+    };
+    if lam >= 0.0 {
+        f64::INFINITY
+    } else {
+        -1.0 / lam
+    }
+}
+
+/// Smallest Ritz value of a Hermitian operator after LANCZOS_STEPS steps with full
+/// reorthogonalisation.
+fn lanczos_min(n: usize, op: impl Fn(&Mat<c64>) -> Mat<c64>) -> f64 {
+    let steps = LANCZOS_STEPS.min(n);
+    let mut basis: Vec<Mat<c64>> = Vec::with_capacity(steps);
+    let mut v = Mat::<c64>::from_fn(n, 1, |i, _| c(1.0 + ((i * 7919) % 13) as f64 / 13.0));
+    let nv = v.norm_l2();
+    v = v * faer::Scale(c64::new(1.0 / nv, 0.0));
+    let mut alpha = Vec::new();
+    let mut beta: Vec<f64> = Vec::new();
+    for _ in 0..steps {
+        let mut wv = op(&v);
+        let a = (0..n).map(|i| (v[(i, 0)].conj() * wv[(i, 0)]).re).sum::<f64>();
+        alpha.push(a);
+        basis.push(v.clone());
+        for _ in 0..2 {
+            for q in &basis {
+                let h: c64 = (0..n).map(|i| q[(i, 0)].conj() * wv[(i, 0)]).sum();
+                wv -= q * faer::Scale(h);
+            }
+        }
+        let bnorm = wv.norm_l2();
+        if bnorm < 1e-12 {
+            break;
+        }
+        beta.push(bnorm);
+        v = wv * faer::Scale(c64::new(1.0 / bnorm, 0.0));
+    }
+    let s = alpha.len();
+    let t = nalgebra::DMatrix::from_fn(s, s, |i, j| {
+        if i == j {
+            alpha[i]
+        } else if i + 1 == j || j + 1 == i {
+            beta[i.min(j)]
+        } else {
+            0.0
+        }
+    });
+    t.symmetric_eigenvalues().min()
+}
+
+/// Cholesky factor of a symmetric positive (semi)definite matrix, adding a diagonal shift
+/// 1e-14, 1e-12, ... times the largest diagonal entry until it succeeds, up to `max_rel`.
+fn regularised_llt(a: &mut Mat<f64>, max_rel: f64) -> Option<Mat<f64>> {
+    let m = a.nrows();
+    let dmax = (0..m).map(|i| a[(i, i)].abs()).fold(0.0, f64::max).max(1e-300);
+    let mut reg = 0.0;
+    loop {
+        if let Ok(f) = a.llt(Side::Lower) {
+            return Some(f.L().to_owned());
+        }
+        let next = if reg == 0.0 { 1e-14 * dmax } else { reg * 100.0 };
+        if next > max_rel * dmax {
+            return None;
+        }
+        for i in 0..m {
+            a[(i, i)] += next - reg;
+        }
+        reg = next;
+    }
+}
+
+/// The KKT system [M E^T; E 0] by block elimination: M = L L^T, U = L^{-1} E^T,
+/// E M^{-1} E^T = U^T U = L2 L2^T.
+///
+/// M itself is only positive semidefinite: some parameter directions change A(x) only on
+/// the kernel, where Pi A Pi cannot see them. Those directions violate E x = 0, so
+/// M + rho E^T E is positive definite, and since E dy = r2 is imposed, solving with it and
+/// r1 + rho E^T r2 gives the same dy and w (the augmented-Lagrangian form of the system).
+struct Kkt {
+    l: Mat<f64>,
+    u: Mat<f64>,
+    l2: Mat<f64>,
+    rho: f64,
+    rows: Vec<Vec<(usize, f64)>>,
+}
+
+impl Kkt {
+    fn factor(mut schur: Mat<f64>, eq: &Mat<f64>, starts: &[usize]) -> Result<Kkt, String> {
+        let rows: Vec<Vec<(usize, f64)>> = (0..eq.nrows())
+            .map(|r| {
+                (starts[r]..eq.ncols())
+                    .filter_map(|c| (eq[(r, c)] != 0.0).then(|| (c, eq[(r, c)])))
+                    .collect()
+            })
+            .collect();
+        let diag_m = (0..schur.nrows()).map(|i| schur[(i, i)]).fold(0.0, f64::max);
+        let mut diag_e = vec![0.0; schur.nrows()];
+        for row in &rows {
+            for &(c, v) in row {
+                diag_e[c] += v * v;
+            }
+        }
+        let rho = diag_m / diag_e.iter().cloned().fold(1e-300, f64::max);
+        for row in &rows {
+            for &(c1, v1) in row {
+                for &(c2, v2) in row {
+                    schur[(c1, c2)] += rho * v1 * v2;
+                }
+            }
+        }
+        // M is positive definite in exact arithmetic; near the optimum rounding can break
+        // that, and a tiny diagonal shift keeps the direction usable.
+        let l = regularised_llt(&mut schur, 1e-6).ok_or("Schur matrix is not positive definite")?;
+        // U = L^{-1} E^T, exploiting that column c of E^T is zero above starts[c] (the rows
+        // are sorted by it): a group of columns starting at s only needs the trailing
+        // triangle L[s.., s..], and U^T U only the rows below the later group's start. With
+        // starts spread evenly this cuts both products to about a third.
+        let (p, m) = (eq.nrows(), eq.ncols());
+        let mut u = Mat::<f64>::zeros(m, p);
+        let groups = group_bounds(starts);
+        for &(c0, c1) in &groups {
+            let s = starts[c0];
+            let mut blk = u.as_mut().submatrix_mut(s, c0, m - s, c1 - c0);
+            blk.copy_from(eq.as_ref().submatrix(c0, s, c1 - c0, m - s).transpose());
+            solve_lower_triangular_in_place(l.as_ref().submatrix(s, s, m - s, m - s), blk, Par::rayon(0));
+        }
+        let mut g = Mat::<f64>::zeros(p, p);
+        for (ai, &(a0, a1)) in groups.iter().enumerate() {
+            for &(b0, b1) in &groups[ai..] {
+                let s = starts[b0];
+                let ua = u.as_ref().submatrix(s, a0, m - s, a1 - a0);
+                let ub = u.as_ref().submatrix(s, b0, m - s, b1 - b0);
+                let mut blk = Mat::<f64>::zeros(a1 - a0, b1 - b0);
+                matmul(&mut blk, Accum::Replace, ua.transpose(), ub, 1.0, Par::rayon(0));
+                for i in 0..a1 - a0 {
+                    for j in 0..b1 - b0 {
+                        g[(a0 + i, b0 + j)] = blk[(i, j)];
+                        g[(b0 + j, a0 + i)] = blk[(i, j)];
+                    }
+                }
+            }
+        }
+        // Rows beyond the generic dependencies (a special graph) make E M^{-1} E^T singular;
+        // the consistent system still solves with a small shift.
+        let l2 = regularised_llt(&mut g, 1e-8).ok_or("equality constraints are rank-deficient")?;
+        Ok(Kkt { l, u, l2, rho, rows })
+    }
+
+    /// Solve M dy + E^T w = r1, E dy = r2.
+    fn solve(&self, r1: &[f64], r2: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let m = r1.len();
+        let p = r2.len();
+        let mut r1 = r1.to_vec();
+        for (row, &f) in self.rows.iter().zip(r2) {
+            for &(c, v) in row {
+                r1[c] += self.rho * v * f;
+            }
+        }
+        let mut v = Mat::<f64>::from_fn(m, 1, |i, _| r1[i]);
+        solve_lower_triangular_in_place(self.l.as_ref(), v.as_mut(), Par::Seq);
+        // w = (U^T U)^{-1} (U^T v - r2)
+        let mut wv = self.u.transpose() * &v;
+        for i in 0..p {
+            wv[(i, 0)] -= r2[i];
+        }
+        solve_lower_triangular_in_place(self.l2.as_ref(), wv.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(self.l2.transpose(), wv.as_mut(), Par::Seq);
+        // dy = L^{-T} (v - U w)
+        let uw = &self.u * &wv;
+        let mut d = &v - &uw;
+        solve_upper_triangular_in_place(self.l.transpose(), d.as_mut(), Par::Seq);
+        (
+            (0..m).map(|i| d[(i, 0)]).collect(),
+            (0..p).map(|i| wv[(i, 0)]).collect(),
+        )
+    }
+}
