@@ -93,7 +93,10 @@ impl Reduce<'_> {
     /// T^T v.
     fn restrict(&self, v: &[f64]) -> Vec<f64> {
         let Some(cols) = self.cols else { return v.to_vec() };
-        let mut out: Vec<f64> = cols.iter().map(|col| col.iter().map(|&(i, c)| c * v[i]).sum()).collect();
+        let mut out: Vec<f64> = cols
+            .iter()
+            .map(|col| col.iter().map(|&(i, c)| c * v[i]).sum())
+            .collect();
         out.push(v[self.k]);
         out
     }
