@@ -607,3 +607,77 @@ fn ring_with_chords() -> Formation {
     }
     Formation::new("ring-chords", rng.points(6), &e).unwrap()
 }
+
+fn octahedron_skeleton() -> Formation {
+    let octa = vec![
+        [1.0, 0.0, 0.0],
+        [-1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, -1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.0, 0.0, -1.0],
+    ];
+    let mut sk = Vec::new();
+    for i in 0..6 {
+        for j in i + 1..6 {
+            if !(j == i + 1 && i % 2 == 0) {
+                sk.push([i, j]); // all pairs except the 3 antipodal ones
+            }
+        }
+    }
+    Formation::new("octahedron-skeleton", octa, &sk).unwrap()
+}
+
+/// The interior-point solver against every known optimum of the issue, and against
+/// Clarabel's split on the same problems: complete graphs (lambda = 1 and the unique
+/// optimum A = I - P_N), the pyramid wheel, the hexagon with 2-hop chords, and the
+/// octahedron skeleton (no stabilising gain, rejected by both).
+#[test]
+fn ipm_and_split_agree_on_every_known_case() {
+    let mut rng = Lcg(12);
+    for (f, planar) in [
+        (Formation::complete("pyramid", PYRAMID.to_vec()).unwrap(), false),
+        (Formation::complete("rand10", rng.points(10)).unwrap(), false),
+        (Formation::complete("hexagon", hexagon()).unwrap(), true),
+    ] {
+        let n = f.points.len();
+        let expected = -(DMatrix::identity(3 * n, 3 * n) - projector(&kernel(&f.points, planar)));
+        for method in [Method::Ipm, Method::Split] {
+            let d = run(&f, &opts(Normalisation::Trace, method));
+            let diff = (&d.matrix - &expected).amax();
+            let lam = d.report.lambda_min();
+            eprintln!(
+                "{} {method}: lambda {lam:.12}, max |Ar + (I - P_N)| = {diff:.1e}",
+                f.name
+            );
+            assert!((lam - 1.0).abs() < 1e-9, "{} {method}: lambda {lam}", f.name);
+            assert!(
+                diff < 1e-6,
+                "{} {method}: max |Ar + (I - P_N)| = {diff:e}",
+                f.name
+            );
+        }
+    }
+    for (f, want) in [(pyramid_wheel(), 0.8653846), (hexagon_ring2(), 0.9285714)] {
+        let i = run(&f, &ipm()).report.lambda_min();
+        let s = run(&f, &opts(Normalisation::Trace, Method::Split))
+            .report
+            .lambda_min();
+        eprintln!("{}: ipm {i:.10}, split {s:.10}, known {want}", f.name);
+        assert!(((i - want) / want).abs() < 1e-6, "{}: ipm {i} vs {want}", f.name);
+        assert!(((i - s) / s).abs() < 1e-6, "{}: ipm {i} vs split {s}", f.name);
+    }
+    let octa = octahedron_skeleton();
+    for method in [Method::Ipm, Method::Split, Method::Monolithic] {
+        match design(&octa, &opts(Normalisation::Trace, method)) {
+            Ok(d) => panic!("octahedron skeleton designed with {method}: {}", d.report),
+            Err(e) => {
+                eprintln!("octahedron skeleton {method}: {e}");
+                assert!(
+                    matches!(e, DesignError::NoStabilisingGain { .. }),
+                    "{method}: {e}"
+                );
+            }
+        }
+    }
+}
