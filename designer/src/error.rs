@@ -20,7 +20,7 @@ pub enum DesignError {
     #[error("sensing graph is disconnected: agent {unreachable} cannot be reached from agent {from}; add an edge joining the two parts")]
     Disconnected { unreachable: usize, from: usize },
 
-    #[error("agent {agent} has {degree} neighbour(s): every agent needs at least 2, otherwise the kernel conditions force its gains to zero; add an edge at agent {agent} (or use a larger k / range)")]
+    #[error("graph admits no stabilising gain: agent {agent} has {degree} neighbour(s), and every agent needs at least 2 (with one, the kernel conditions force its gains to zero); add an edge at agent {agent} (or use a larger k / range)")]
     LowDegree { agent: usize, degree: usize },
 
     #[error("switching set: the graph {graph} cannot be stabilised ({reason}); drop it from the set or add edges to the base graph")]

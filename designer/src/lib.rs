@@ -12,7 +12,7 @@
 //! The default [`Method::Split`] solves it as two independent SDPs, one for the xy block
 //! (a Hermitian matrix in real form) and one for the z block, and recombines them with a
 //! closed form; [`Method::Monolithic`] solves the one big SDP and is kept as a cross-check.
-//! See `/work/shared/notes/sdp.md` for why the split is exact.
+//! See `../shared/notes/sdp.md` (shared notes, beside the repository) for why the split is exact.
 
 // Comparisons are written `!(x > limit)` on purpose throughout: a NaN must fail them.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

@@ -159,3 +159,105 @@ fn bad_formation_files_give_clear_errors() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("cannot read file"));
 }
+
+/// Input the designer (not the file parser) refuses: exit status 1, one line on stderr that
+/// names the file and says which property fails, and no gains file. `--check` refuses the
+/// same input with the same status.
+#[test]
+fn graphs_that_cannot_work_are_rejected_with_a_reason() {
+    let dir = scratch("design-reject");
+    let octa = "[[1,0,0],[-1,0,0],[0,1,0],[0,-1,0],[0,0,1],[0,0,-1]]";
+    // all pairs except the three antipodal ones: the 12 skeleton edges
+    let skeleton = "[[0,2],[0,3],[0,4],[0,5],[1,2],[1,3],[1,4],[1,5],[2,4],[2,5],[3,4],[3,5]]";
+    let cases = [
+        (
+            "collinear.toml",
+            "name='c'\npoints=[[0,0,0],[1,0.5,0.2],[2,1,0.4],[3,1.5,0.6]]\ngraph='complete'\n".to_string(),
+            "one line",
+        ),
+        (
+            // every point on one vertical line: the xy kernel has rank 2, not 4
+            "vertical.toml",
+            "name='v'\npoints=[[1,2,0],[1,2,1],[1,2,2],[1,2,3]]\ngraph='complete'\n".to_string(),
+            "rank 2",
+        ),
+        (
+            "disconnected.toml",
+            "name='d'\npoints=[[0,0,0],[1,0,0],[0,1,0],[5,5,1],[6,5,0],[5,6,0]]\n\
+             edges=[[0,1],[1,2],[0,2],[3,4],[4,5],[3,5]]\n"
+                .to_string(),
+            "disconnected",
+        ),
+        (
+            "octahedron.toml",
+            format!("name='o'\npoints={octa}\nedges={skeleton}\n"),
+            "no stabilising gain",
+        ),
+        (
+            // a 6-cycle: every agent has two neighbours, but no gain stabilises it
+            "ring.toml",
+            "name='r'\npoints=[[0,0,0],[1,0,0.3],[2,1,0],[1,2,0.5],[0,2,0],[-1,1,0.2]]\n\
+             edges=[[0,1],[1,2],[2,3],[3,4],[4,5],[0,5]]\n"
+                .to_string(),
+            "no stabilising gain",
+        ),
+    ];
+    for (name, text, needle) in &cases {
+        let f = write(&dir, name, text);
+        let out = dir.join(format!("{name}.json"));
+        for method in ["auto", "ipm", "split"] {
+            let o = skein(
+                &[
+                    "design",
+                    f.to_str().unwrap(),
+                    "--out",
+                    out.to_str().unwrap(),
+                    "--method",
+                    method,
+                ],
+                Duration::from_secs(60),
+            );
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(1), "{name} {method}: {err}");
+            assert_eq!(err.trim().lines().count(), 1, "{name} {method}: one line: {err}");
+            assert!(err.contains(name), "{name} {method}: names the file: {err}");
+            assert!(err.contains(needle), "{name} {method}: {err}");
+            assert!(!err.contains("panicked"), "{name} {method}: {err}");
+            assert!(!out.exists(), "{name} {method}: no gains file");
+        }
+        let o = skein(
+            &["design", f.to_str().unwrap(), "--check"],
+            Duration::from_secs(60),
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{name} --check: {err}");
+        assert!(
+            err.contains("the graph cannot work") && err.contains(needle),
+            "{name} --check: {err}"
+        );
+    }
+}
+
+/// `--check` on a graph that works: exit 0, the graph facts and the rate, no file written.
+#[test]
+fn check_reports_a_working_graph() {
+    let dir = scratch("design-check");
+    let f = write(
+        &dir,
+        "hex.toml",
+        "name='hex'\npoints=[[1,0,0],[0.5,0.8660254037844386,0],[-0.5,0.8660254037844386,0],\
+         [-1,0,0],[-0.5,-0.8660254037844386,0],[0.5,-0.8660254037844386,0]]\n\
+         edges=[[0,1],[1,2],[2,3],[3,4],[4,5],[0,5],[0,2],[1,3],[2,4],[3,5],[0,4],[1,5]]\n",
+    );
+    let o = skein(
+        &["design", f.to_str().unwrap(), "--check"],
+        Duration::from_secs(60),
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("12 edges, connected"), "{out}");
+    assert!(
+        out.contains("can stabilise this formation (lambda_min = 0.9285714)"),
+        "{out}"
+    );
+}
