@@ -25,7 +25,7 @@ pub struct DesignArgs {
     pub normalisation: NormArg,
     /// auto: split below 12 agents, ipm from 12 on; split: the xy and z parts as two SDPs with
     /// Clarabel; ipm: the same two SDPs with the structure-exploiting interior-point solver
-    /// (scales to 1000 agents); monolithic: one SDP with Clarabel (cross-check, small n only).
+    /// (measured to 500 agents, BENCHMARKS.md); monolithic: one SDP with Clarabel (cross-check, small n only).
     #[arg(long, value_enum, default_value_t = MethodArg::Auto)]
     pub method: MethodArg,
     /// Also stabilise every graph of this set with the same gains (ipm only):
