@@ -235,6 +235,7 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
     let mut status = Status::Failed;
     let mut gaps: Vec<f64> = Vec::new();
     let mut dinfs: Vec<f64> = Vec::new();
+    let mut pinfs: Vec<f64> = Vec::new();
     let mut it = 0;
     let mut rel_gap = f64::INFINITY;
     let mut best: Option<(Vec<f64>, f64)> = None;
@@ -292,6 +293,13 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
         // and has stopped falling, more iterations only burn time.
         gaps.push(rel_gap);
         if gaps.len() > 5 && rel_gap < 1e-8 && rel_gap > 0.7 * gaps[gaps.len() - 6] {
+            break;
+        }
+        // Gap and equalities converged but the primal residual (only a certificate, see
+        // TOL_PRIMAL) has stopped falling: seen from n = 200 on, with the gap near 1e-12 and
+        // the residual stuck just above 1e-7 for a dozen more iterations that change nothing.
+        pinfs.push(pinf);
+        if rel_gap < TOL && dinf < TOL && pinfs.len() > 3 && pinf > 0.8 * pinfs[pinfs.len() - 4] {
             break;
         }
 
