@@ -195,10 +195,8 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         let line = reader.join().unwrap_or_default();
         let v: Value = match (status, serde_json::from_str::<Value>(line.trim())) {
             (Some(_), Ok(v)) => v,
-            (None, _) => json!({"case": spec, "ok": false, "error": format!("killed after {} s", a.timeout)}),
-            (Some(s), Err(_)) => {
-                json!({"case": spec, "ok": false, "error": format!("child exited with {s}")})
-            }
+            (None, _) => failed(spec, format!("killed after {} s", a.timeout)),
+            (Some(s), Err(_)) => failed(spec, format!("child exited with {s}")),
         };
         print_row(spec, &v);
         results.push(v);
@@ -215,6 +213,21 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("writing {}", a.json.display()))?;
     println!("wrote {}", a.json.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// A case that produced no result: keep what the spec says (kind, n, method, and the edge
+/// count, which is cheap to rebuild) so the JSON rows stay comparable.
+fn failed(spec: &str, error: String) -> Value {
+    let parts: Vec<&str> = spec.split(':').collect();
+    let n = parts.get(1).and_then(|s| s.parse::<usize>().ok());
+    let edges = match (parts.first(), n) {
+        (Some(kind), Some(n)) => formation(kind, n).ok().map(|f| f.edges.len()),
+        _ => None,
+    };
+    json!({
+        "case": spec, "kind": parts.first(), "n": n, "edges": edges, "method": parts.get(2),
+        "ok": false, "error": error,
+    })
 }
 
 fn print_row(spec: &str, v: &Value) {

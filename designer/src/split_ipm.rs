@@ -266,8 +266,6 @@ impl PartProblem {
     }
 }
 
-/// For a non-Hermitian M (a switching graph's gain has an anti-Hermitian diagonal, see
-/// `switching`), this is lambda_min of the Hermitian part, the rate in d/dt |q|^2.
 /// Columns of T for x = (a_e, b_e per edge) = T u: one column per a_e, then one per
 /// fundamental cycle of a BFS spanning tree, with b_f = +-1 on the cycle's edges (+1 when the
 /// cycle runs from the edge's smaller to its larger endpoint). Every such b has
@@ -321,6 +319,9 @@ fn cycle_transform(n: usize, edges: &[(usize, usize)]) -> Vec<Vec<(usize, f64)>>
     cols
 }
 
+/// lambda_min of M on the orthogonal complement of the orthonormal `kernel` columns. For a
+/// non-Hermitian M (a switching graph's gain has an anti-Hermitian diagonal, see
+/// `switching`), this is lambda_min of the Hermitian part, the rate in d/dt |q|^2.
 pub fn lambda_min_on_complement(m: &Mat<c64>, kernel: &Mat<c64>) -> f64 {
     let n = m.nrows();
     let m = &Mat::from_fn(n, n, |i, j| (m[(i, j)] + m[(j, i)].conj()) * 0.5);
