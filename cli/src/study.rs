@@ -273,9 +273,9 @@ pub fn robustness(a: RobustnessArgs) -> anyhow::Result<ExitCode> {
     let mut table = String::new();
     writeln!(
         table,
-        "| group | setting | paper | converged | final error | time to converge | min separation | max tilt |"
+        "| group | setting | paper | converged | final error | time to converge | min separation | collisions | max tilt |"
     )?;
-    writeln!(table, "|---|---|---|---|---|---|---|---|")?;
+    writeln!(table, "|---|---|---|---|---|---|---|---|---|")?;
     print!("{table}");
     let mut json = Vec::new();
     for (group, name, setting, claim, setup) in robustness_rows() {
@@ -284,11 +284,13 @@ pub fn robustness(a: RobustnessArgs) -> anyhow::Result<ExitCode> {
         }
         let s = mission(&setup, &a.out.join(&name), &a.out)?;
         let line = format!(
-            "| {group} | {setting} | {claim} | {} | {:.3}% | {} | {:.3} m | {:.1} deg |",
+            "| {group} | {} | {claim} | {} | {:.3}% | {} | {:.3} m | {} | {:.1} deg |",
+            setting.replace('|', "\\|"),
             if s.converged { "yes" } else { "**no**" },
             s.formation_error * 100.0,
             s.time_to_converge_s.map_or("-".into(), |t| format!("{t:.1} s")),
             s.min_separation_m,
+            s.collisions,
             s.max_tilt_deg
         );
         println!("{line}");

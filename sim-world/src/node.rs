@@ -356,6 +356,9 @@ impl WorldNode {
             // answered (or the deadline). Real time: whatever has arrived; the latest
             // command wins.
             answered.iter_mut().for_each(|a| *a = false);
+            // Vicon lock-step: an agent's answer can overtake the sensing service's tick
+            // (they take different paths); keep it until the tick says it is owed.
+            let mut early: Vec<Option<skein_protocol::CmdVel>> = vec![None; n];
             let step_deadline = Instant::now() + step_timeout;
             loop {
                 let owes = |i: usize, exp: &Option<Vec<Option<u64>>>| {
@@ -435,6 +438,11 @@ impl WorldNode {
                             ClockMode::Lockstep if stale && paced => {
                                 self.world.command(&c);
                             }
+                            ClockMode::Lockstep if expect.is_none() && c.seq == k && !stale => {
+                                if let Some(slot) = early.get_mut(c.agent as usize) {
+                                    *slot = Some(c);
+                                }
+                            }
                             ClockMode::Lockstep => {}
                             ClockMode::Realtime => {
                                 self.world.command(&c);
@@ -449,6 +457,14 @@ impl WorldNode {
                             for &a in &t.measured {
                                 if let Some(x) = e.get_mut(a as usize) {
                                     *x = Some(k);
+                                }
+                            }
+                            for (i, c) in early.iter_mut().enumerate() {
+                                if let Some(c) = c.take() {
+                                    if e[i] == Some(c.seq) && !answered[i] {
+                                        answered[i] = true;
+                                        self.world.command(&c);
+                                    }
                                 }
                             }
                             expect = Some(e);
