@@ -2,6 +2,7 @@
 //! job: `design` to skein-designer, `run` and `demo` to skein-deploy (which starts the
 //! router, the world from skein-sim and one skein-agent process per vehicle).
 
+mod bench_runtime;
 mod campaign;
 mod design;
 mod run;
@@ -33,6 +34,9 @@ enum Command {
     /// Fly many seeded random missions (6-16 agents, random formations and sparse graphs,
     /// random starts, noise) and report collisions, convergence and gridlock.
     Campaign(campaign::CampaignArgs),
+    /// Runtime speed and footprint against Zenoh itself: round trips, RSS/threads, compute
+    /// per step, lock-step real-time factor up to N = 100, real-time lateness (table + JSON).
+    Bench(bench_runtime::BenchArgs),
     /// Fly the paper's experiment in real time: 5 vehicles, square pyramid, take off, form, land.
     Demo {
         /// Run directory (default: runs/demo-<unix time>).
@@ -49,6 +53,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run::main(a),
         Command::Sweep(a) => run::sweep(a),
         Command::Campaign(a) => campaign::main(a),
+        Command::Bench(a) => bench_runtime::main(a),
         Command::Demo { out } => run::demo(out),
     };
     match result {

@@ -21,6 +21,7 @@ use openblas_src as _; // links the system OpenBLAS that clarabel's SDP code cal
 
 mod blocks;
 mod checks;
+mod closed_form;
 mod error;
 mod graph;
 mod kernel;
@@ -35,6 +36,7 @@ use nalgebra::DMatrix;
 use skein_config::{AgentGains, Formation, GainsFile, NeighborGain};
 
 pub use checks::{Measured, Report};
+pub use closed_form::complete_graph_gains;
 pub use error::DesignError;
 pub use kernel::PLANAR_STD_Z;
 pub use sdp::SolveStats;

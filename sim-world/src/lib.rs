@@ -13,6 +13,7 @@
 //! - [`gridlock`]: swarm gridlock from ground truth.
 //! - [`faults`]: scripted sensing faults (stall, loss, latency).
 //! - [`intake`]: checking commands and operator messages, with drop counters.
+//! - [`timing`]: per-phase timers and real-time command lateness (`timing.json`).
 
 pub mod faults;
 pub mod gridlock;
@@ -21,6 +22,7 @@ pub mod metrics;
 pub mod nearby;
 pub mod node;
 pub mod sensing;
+pub mod timing;
 pub mod vehicle;
 pub mod world;
 

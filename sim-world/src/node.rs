@@ -14,6 +14,7 @@ use zenoh::qos::{CongestionControl, Priority};
 
 use crate::faults::SensingFaults;
 use crate::intake::{check_command, check_operator, log_drop, IntakeCounters};
+use crate::timing::{Lateness, PhaseTimers, TimingReport};
 use crate::world::World;
 
 pub struct WorldNode {
@@ -32,7 +33,8 @@ pub struct WorldNode {
 const RESEND_AFTER: Duration = Duration::from_millis(25);
 
 enum Event {
-    Cmd(CmdVel),
+    /// A command and the instant the subscriber callback received it.
+    Cmd(CmdVel, Instant),
     Alive(u32, bool),
     Operator(OperatorCmd),
 }
@@ -62,7 +64,7 @@ impl WorldNode {
                     &kcount,
                 ) {
                     Ok(c) => {
-                        let _ = ktx.send(Event::Cmd(c));
+                        let _ = ktx.send(Event::Cmd(c, Instant::now()));
                     }
                     Err(e) => log_drop(&kcount, &e),
                 }
@@ -186,13 +188,21 @@ impl WorldNode {
         let mut expect: Vec<Option<u64>> = vec![None; n];
         let mut last_phase = Phase::Waiting;
         let mut resent = 0u64;
+        let mut timers = PhaseTimers::default();
+        let mut lateness = Lateness::default();
+        // Real time: the sequence number each agent's answer must echo for the previous
+        // step, and the newest sequence number each agent has answered.
+        let mut prev_expect: Vec<Option<u64>> = vec![None; n];
+        let mut answered_seq: Vec<Option<u64>> = vec![None; n];
 
         while !self.world.done() {
             if mode == ClockMode::Realtime {
+                let idle = Instant::now();
                 tokio::select! {
-                    _ = ticker.tick() => {}
+                    at = ticker.tick() => lateness.tick(self.world.step, at.into_std(), period),
                     _ = &mut shutdown => { self.world.operator(skein_protocol::OperatorAction::Land); }
                 }
+                timers.idle += idle.elapsed();
             }
             // Lock-step with no live agent at all (every agent lost, or the router is
             // restarting): wait for one to come back rather than fly on without them.
@@ -223,6 +233,8 @@ impl WorldNode {
                 // seconds): pace the world in real time while it lasts.
                 tokio::time::sleep(period).await;
             }
+            let t_sense = Instant::now();
+            prev_expect.clone_from(&expect);
             let sensing: Vec<Option<Vec<u8>>> = faults
                 .apply(t_s, self.world.sense_all())
                 .into_iter()
@@ -232,6 +244,8 @@ impl WorldNode {
                     s.as_ref().map(encode)
                 })
                 .collect();
+            let t_publish = Instant::now();
+            timers.sense += t_publish - t_sense;
             for (p, s) in sensing_pubs.iter().zip(&sensing) {
                 let Some(s) = s else { continue };
                 if let Err(e) = p.put(s.as_slice()).await {
@@ -239,6 +253,7 @@ impl WorldNode {
                 }
             }
             let mut last_send = Instant::now();
+            timers.publish += last_send - t_publish;
             // 2. Collect commands. Lock-step: until every live agent answered step k (or
             // the deadline). Real time: whatever has arrived; the latest command wins.
             answered.iter_mut().for_each(|a| *a = false);
@@ -281,8 +296,13 @@ impl WorldNode {
                     }
                 };
                 match ev {
-                    Event::Cmd(c) => {
+                    Event::Cmd(c, received) => {
                         let stale = c.flags & cmd_flags::STALE != 0;
+                        if mode == ClockMode::Realtime && !stale {
+                            lateness.command(c.seq, received, k);
+                            let a = &mut answered_seq[c.agent as usize];
+                            *a = Some(a.map_or(c.seq, |s| s.max(c.seq)));
+                        }
                         let for_this_step = Some(c.seq) == expect[c.agent as usize] && !stale;
                         match mode {
                             // In lock-step only the answer to step k counts; anything else is
@@ -317,13 +337,24 @@ impl WorldNode {
                     }
                 }
             }
+            if mode == ClockMode::Realtime {
+                // Step k-1's commands are applied now: count the agents still without one.
+                let missed = (0..n)
+                    .filter(|&i| matches!(prev_expect[i], Some(s) if answered_seq[i].is_none_or(|a| a < s)))
+                    .count();
+                lateness.missed(missed as u64);
+            }
             // 3. Advance and publish ground truth.
+            let t_advance = Instant::now();
+            timers.collect += t_advance - last_send;
             self.world.advance();
             if self.world.phase() != last_phase {
                 last_phase = self.world.phase();
                 tracing::info!(phase = ?last_phase, t = self.world.t_s(), err = self.world.formation_error(), "phase");
             }
             let _ = state_pub.put(encode(&self.world.state())).await;
+            timers.advance += t_advance.elapsed();
+            timers.steps += 1;
         }
 
         if resent > 0 {
@@ -343,6 +374,25 @@ impl WorldNode {
             tracing::info!(counters = ?faults.counters, "sensing faults applied");
         }
         let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        let timing = TimingReport {
+            clock: summary.clock.clone(),
+            agents: n,
+            rate_hz: 1.0 / self.world.dt,
+            steps: timers.steps,
+            wall_time_s: summary.wall_time_s,
+            sim_time_s: summary.sim_time_s,
+            steps_per_s: timers.steps as f64 / summary.wall_time_s.max(1e-9),
+            real_time_factor: summary.sim_time_s / summary.wall_time_s.max(1e-9),
+            phase_us: timers.means_us(),
+            resent,
+            lateness: (mode == ClockMode::Realtime).then(|| lateness.report()),
+        };
+        if let Some(dir) = &self.out_dir {
+            let p = dir.join("timing.json");
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let text = serde_json::to_string_pretty(&timing).expect("timing serialises");
+            std::fs::write(&p, text + "\n").with_context(|| format!("writing {}", p.display()))?;
+        }
         if let Some(dir) = &self.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             let p = dir.join("summary.json");

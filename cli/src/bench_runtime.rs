@@ -1,0 +1,547 @@
+//! `skein bench`: runtime speed and footprint, measured against Zenoh itself.
+//!
+//! Everything runs on this machine, over loopback, through one Zenoh router embedded in
+//! this process (the same layout as `skein run`):
+//!
+//! 1. **Round trip, bare Zenoh**: `skein-echo ping` -> router -> `skein-echo echo` -> router
+//!    -> ping. Both are separate client processes opened with `skein-bus`, like the agent.
+//! 2. **Round trip, agent**: the same ping, the same request bytes (a `Sensing` message with
+//!    4 neighbours), answered by a real `skein-agent` process (decode, checks, control law,
+//!    avoidance, encode, publish).
+//! 3. **Footprint**: RSS and threads from `/proc/PID/status` of an idle agent and of
+//!    `skein-echo idle` (a bare client session), both connected to the router.
+//! 4. **Compute per control step** in-process, against the number of neighbours: decoding
+//!    and checking a measurement (`Intake::accept`), the law with avoidance
+//!    (`Controller::step`) and encoding the command.
+//! 5. **Lock-step**: whole missions with N agent processes at 100 Hz; steps per second and
+//!    the real-time factor (simulated seconds per wall second).
+//! 6. **Real time** at 50 Hz: command lateness and missed steps, as the world measures them
+//!    (`skein-sim`'s `timing` module defines both precisely).
+//!
+//! Missions use a lattice formation with a complete sensing graph, whose optimal gains
+//! have a closed form (`skein_designer::complete_graph_gains`), so no SDP is solved here.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context};
+use clap::Args;
+use serde_json::{json, Value};
+use skein_agent::avoid::{AvoidOptions, Mode};
+use skein_agent::control::{Controller, LawOptions};
+use skein_agent::intake::{Accepted, Intake};
+use skein_config::scenario::ClockMode;
+use skein_config::{AgentGains, Formation, NeighborGain, Scenario};
+use skein_deploy::procs::{binary, free_port, Proc};
+use skein_deploy::{run_mission, MissionSpec};
+use skein_designer::DesignOptions;
+use skein_protocol::{CmdVel, Keys, Measurement, Sensing};
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Where to write the JSON (default: runs/bench-<unix time>/bench.json).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Small and fast: N = 3, 5 in lock-step, N = 5 in real time, few samples.
+    #[arg(long)]
+    pub quick: bool,
+    /// Agent counts for the lock-step runs (default 5,20,50,100).
+    #[arg(long, value_delimiter = ',')]
+    pub lockstep_n: Option<Vec<usize>>,
+    /// Agent count for the real-time run (default 100).
+    #[arg(long)]
+    pub realtime_n: Option<usize>,
+    /// Round trips per ping run (default 5000).
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Simulated seconds of formation flight per lock-step mission (default 5).
+    #[arg(long)]
+    pub lockstep_s: Option<f64>,
+    /// Simulated (= wall) seconds of the real-time mission (default 20).
+    #[arg(long)]
+    pub realtime_s: Option<f64>,
+}
+
+const SWARM: &str = "bench";
+/// Lock-step control rate of the issue's targets.
+const LOCKSTEP_HZ: f64 = 100.0;
+/// Real-time rate of the issue's targets.
+const REALTIME_HZ: f64 = 50.0;
+
+pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
+    let out = a.out.clone().unwrap_or_else(|| {
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
+        PathBuf::from(format!("runs/bench-{t}/bench.json"))
+    });
+    let dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join(format!(
+            "{}.runs",
+            out.file_stem().and_then(|s| s.to_str()).unwrap_or("bench")
+        ));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let lock_ns = a
+        .lockstep_n
+        .clone()
+        .unwrap_or(if a.quick { vec![3, 5] } else { vec![5, 20, 50, 100] });
+    let rt_n = a.realtime_n.unwrap_or(if a.quick { 5 } else { 100 });
+    let samples = a.samples.unwrap_or(if a.quick { 300 } else { 5000 });
+    let lock_s = a.lockstep_s.unwrap_or(if a.quick { 1.0 } else { 5.0 });
+    let rt_s = a.realtime_s.unwrap_or(if a.quick { 2.0 } else { 20.0 });
+    for &n in lock_ns.iter().chain([&rt_n]) {
+        if n < 3 {
+            bail!("agent counts must be at least 3, got {n}");
+        }
+    }
+    let load_before = loadavg();
+    let started = Instant::now();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+
+    println!("skein bench: load average {load_before} (2-core machines are noisy; compare ratios)");
+    // 1-3: round trips and footprint, through one router.
+    let (zenoh_rtt, agent_rtt, bare, agent) = rt.block_on(wire(&dir, samples))?;
+    println!(
+        "  round trip  zenoh p50 {:7.1} us p99 {:7.1} us | agent p50 {:7.1} us p99 {:7.1} us",
+        f(&zenoh_rtt, "p50_us"),
+        f(&zenoh_rtt, "p99_us"),
+        f(&agent_rtt, "p50_us"),
+        f(&agent_rtt, "p99_us")
+    );
+    println!(
+        "  idle        bare client {:5.1} MB {:2} threads | agent {:5.1} MB {:2} threads",
+        bare.rss_mb, bare.threads, agent.rss_mb, agent.threads
+    );
+    // 4: compute per step.
+    let compute = compute_per_step(if a.quick { 2_000 } else { 50_000 });
+    for c in &compute {
+        println!(
+            "  compute     {:3} neighbours: decode {:6.2} us  law {:6.2} us  encode {:5.2} us  total {:6.2} us",
+            c["neighbors"], c["decode_us"], c["law_us"], c["encode_us"], c["total_us"]
+        );
+    }
+    // 5: lock-step.
+    let mut lockstep = Vec::new();
+    for &n in &lock_ns {
+        let t = rt.block_on(mission(&dir, n, ClockMode::Lockstep, LOCKSTEP_HZ, lock_s))?;
+        println!(
+            "  lock-step   N={n:3}: {:7.1} steps/s  RTF {:6.2} at {LOCKSTEP_HZ} Hz  ({} steps, world per step: sense {:.0} us, publish {:.0} us, collect {:.0} us, advance {:.0} us)",
+            f(&t, "steps_per_s"),
+            f(&t, "real_time_factor"),
+            t["steps"],
+            f(&t["phase_us"], "sense"),
+            f(&t["phase_us"], "publish"),
+            f(&t["phase_us"], "collect"),
+            f(&t["phase_us"], "advance"),
+        );
+        lockstep.push((n, t));
+    }
+    // 6: real time.
+    let realtime = rt.block_on(mission(&dir, rt_n, ClockMode::Realtime, REALTIME_HZ, rt_s))?;
+    let late = &realtime["lateness"];
+    println!(
+        "  real time   N={rt_n:3} at {REALTIME_HZ} Hz: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {} (of {} agent-steps), skipped ticks {}",
+        f(late, "p50_ms"),
+        f(late, "p99_ms"),
+        f(late, "max_ms"),
+        late["missed_steps"],
+        realtime["steps"].as_u64().unwrap_or(0) * rt_n as u64,
+        late["skipped_ticks"]
+    );
+    let load_after = loadavg();
+
+    let rtf: serde_json::Map<String, Value> = lockstep
+        .iter()
+        .map(|(n, t)| (n.to_string(), t["real_time_factor"].clone()))
+        .collect();
+    let sps: serde_json::Map<String, Value> = lockstep
+        .iter()
+        .map(|(n, t)| (n.to_string(), t["steps_per_s"].clone()))
+        .collect();
+    let phases: serde_json::Map<String, Value> = lockstep
+        .iter()
+        .map(|(n, t)| (n.to_string(), t["phase_us"].clone()))
+        .collect();
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let report = json!({
+        "date_unix_s": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
+        "quick": a.quick,
+        "machine": { "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
+                     "loadavg_before": load_before, "loadavg_after": load_after },
+        "zenoh_rtt_p50_us": f(&zenoh_rtt, "p50_us"),
+        "zenoh_rtt_p99_us": f(&zenoh_rtt, "p99_us"),
+        "agent_rtt_p50_us": f(&agent_rtt, "p50_us"),
+        "agent_rtt_p99_us": f(&agent_rtt, "p99_us"),
+        "agent_rtt_ratio_p50": ratio(f(&agent_rtt, "p50_us"), f(&zenoh_rtt, "p50_us")),
+        "agent_rtt_ratio_p99": ratio(f(&agent_rtt, "p99_us"), f(&zenoh_rtt, "p99_us")),
+        "zenoh_rtt": zenoh_rtt,
+        "agent_rtt": agent_rtt,
+        "bare_rss_mb": bare.rss_mb,
+        "agent_rss_mb": agent.rss_mb,
+        "agent_rss_ratio": ratio(agent.rss_mb, bare.rss_mb),
+        "bare_threads": bare.threads,
+        "agent_threads": agent.threads,
+        "compute_per_step": compute,
+        "lockstep_rate_hz": LOCKSTEP_HZ,
+        "lockstep_rtf": rtf,
+        "lockstep_steps_per_s": sps,
+        "lockstep_world_phase_us": phases,
+        "realtime_n": rt_n,
+        "realtime_rate_hz": REALTIME_HZ,
+        "realtime_n100_p50_lateness_ms": f(late, "p50_ms"),
+        "realtime_n100_p99_lateness_ms": f(late, "p99_ms"),
+        "realtime_n100_max_lateness_ms": f(late, "max_ms"),
+        "realtime_n100_missed_steps": late["missed_steps"],
+        "realtime_n100_skipped_ticks": late["skipped_ticks"],
+        "realtime": realtime,
+        "bench_wall_s": started.elapsed().as_secs_f64(),
+    });
+    if let Some(p) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(p)?;
+    }
+    std::fs::write(&out, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "  json: {}  (missions and logs in {})",
+        out.display(),
+        dir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or(f64::NAN)
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Footprint {
+    rss_mb: f64,
+    threads: u64,
+}
+
+/// VmRSS and Threads of a live process.
+fn footprint(pid: u32) -> anyhow::Result<Footprint> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+    let field = |name: &str| -> Option<u64> {
+        text.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse().ok())
+    };
+    Ok(Footprint {
+        rss_mb: field("VmRSS:").ok_or_else(|| anyhow!("no VmRSS for {pid}"))? as f64 / 1024.0,
+        threads: field("Threads:").ok_or_else(|| anyhow!("no Threads for {pid}"))?,
+    })
+}
+
+/// The pyramid with its (closed-form, complete-graph) gains: the agent under test.
+fn pyramid_gains(dir: &Path) -> anyhow::Result<PathBuf> {
+    let f = Formation::complete(
+        "pyramid",
+        vec![
+            [-0.5, 0.0, 0.0],
+            [-0.5, -1.0, 0.0],
+            [0.5, -1.0, 0.0],
+            [0.5, 0.0, 0.0],
+            [0.0, -0.5, 1.0],
+        ],
+    )
+    .map_err(|e| anyhow!("{e}"))?;
+    let (g, _) = skein_designer::complete_graph_gains(&f, &DesignOptions::default())?;
+    let p = dir.join("pyramid.gains.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&g)? + "\n")?;
+    Ok(p)
+}
+
+/// Round trips and idle footprints, through a router in this process.
+async fn wire(dir: &Path, samples: usize) -> anyhow::Result<(Value, Value, Footprint, Footprint)> {
+    let wdir = dir.join("wire");
+    std::fs::create_dir_all(&wdir)?;
+    let gains = pyramid_gains(&wdir)?;
+    let echo_bin = binary("skein-echo")?;
+    let agent_bin = binary("skein-agent")?;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let router = skein_bus::open_router(std::slice::from_ref(&endpoint), None).await?;
+    let keys = Keys::new(SWARM)?;
+    let bus = |mut v: Vec<String>| {
+        let mut a = vec![
+            "--connect".to_owned(),
+            endpoint.clone(),
+            "--swarm".to_owned(),
+            SWARM.to_owned(),
+        ];
+        a.append(&mut v);
+        a
+    };
+    let s = |x: &str| x.to_owned();
+    let ping = |label: &str| -> anyhow::Result<Value> {
+        let o = Command::new(&echo_bin)
+            .args(bus(vec![
+                s("ping"),
+                s("--pub"),
+                keys.sensing(0),
+                s("--sub"),
+                keys.cmd_vel(0),
+                s("--samples"),
+                samples.to_string(),
+                s("--warmup"),
+                (samples / 10).max(50).to_string(),
+            ]))
+            .stdin(Stdio::null())
+            .stderr(Stdio::inherit())
+            .output()
+            .with_context(|| format!("running {}", echo_bin.display()))?;
+        if !o.status.success() {
+            bail!("ping against {label} failed ({})", o.status);
+        }
+        let v: Value = serde_json::from_slice(&o.stdout).context("parsing ping output")?;
+        Ok(v)
+    };
+
+    // Bare Zenoh: echo.
+    let mut echo = Proc::spawn(
+        "echo",
+        &echo_bin,
+        &bus(vec![
+            s("echo"),
+            s("--sub"),
+            keys.sensing(0),
+            s("--pub"),
+            keys.cmd_vel(0),
+        ]),
+        &[],
+        &wdir,
+    )?;
+    let zenoh_rtt = tokio::task::block_in_place(|| ping("skein-echo"))?;
+    echo.stop(Duration::from_secs(3)).await;
+
+    // The agent, same path, same request.
+    let agent_args = bus(vec![s("--id"), s("0"), s("--gains"), gains.display().to_string()]);
+    let mut agent = Proc::spawn("agent-rtt", &agent_bin, &agent_args, &[], &wdir)?;
+    let agent_rtt = tokio::task::block_in_place(|| ping("skein-agent"))?;
+    agent.stop(Duration::from_secs(3)).await;
+
+    // Idle footprints: both connected, nothing flowing (the agent's stale watchdog runs).
+    let mut idle = Proc::spawn("idle", &echo_bin, &bus(vec![s("idle")]), &[], &wdir)?;
+    let mut agent = Proc::spawn("agent-idle", &agent_bin, &agent_args, &[], &wdir)?;
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let mut bare = Footprint {
+        rss_mb: 0.0,
+        threads: 0,
+    };
+    let mut ag = bare;
+    // The larger of a few readings, a second apart.
+    for _ in 0..3 {
+        let b = footprint(idle.pid().ok_or_else(|| anyhow!("idle client exited"))?)?;
+        let a = footprint(agent.pid().ok_or_else(|| anyhow!("idle agent exited"))?)?;
+        bare.rss_mb = bare.rss_mb.max(b.rss_mb);
+        bare.threads = bare.threads.max(b.threads);
+        ag.rss_mb = ag.rss_mb.max(a.rss_mb);
+        ag.threads = ag.threads.max(a.threads);
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+    }
+    idle.stop(Duration::from_secs(3)).await;
+    agent.stop(Duration::from_secs(3)).await;
+    let _ = router.close().await;
+    Ok((zenoh_rtt, agent_rtt, bare, ag))
+}
+
+/// The agent's work for one measurement, in this process, against the neighbour count.
+fn compute_per_step(budget: usize) -> Vec<Value> {
+    let mut out = Vec::new();
+    for k in [1usize, 4, 10, 20, 50, 99] {
+        let row = AgentGains {
+            id: 0,
+            neighbors: (1..=k as u32)
+                .map(|id| NeighborGain {
+                    id,
+                    a: -0.2,
+                    b: 0.05,
+                    c: -0.2,
+                    distance: 1.0 + id as f64 * 0.1,
+                    dz: 0.0,
+                })
+                .collect(),
+        };
+        let law = LawOptions {
+            k_d: 0.2,
+            k_v: 0.2,
+            vertical_term: true,
+            max_speed: 0.5,
+        };
+        let controller = Controller::new(&row, law)
+            .with_avoidance(AvoidOptions {
+                enabled: true,
+                mode: Mode::Cylinder,
+                radius: 0.45,
+                height: 1.0,
+                activation: 0.55,
+            })
+            .with_swarm_size(k as u32 + 1);
+        // Neighbours on a spiral, the first one inside the avoidance region.
+        let neighbors: Vec<Measurement> = (1..=k as u32)
+            .map(|id| {
+                let r = 0.5 + 0.15 * id as f64;
+                let th = id as f64 * 2.4;
+                Measurement {
+                    id,
+                    rel: [r * th.cos(), r * th.sin(), 0.05 * id as f64],
+                }
+            })
+            .collect();
+        let iters = (budget * 10 / (k + 9)).max(200);
+        let mut intake = Intake::new(0);
+        let mut buf = Vec::with_capacity(64);
+        let mut payloads = Vec::with_capacity(iters);
+        for seq in 1..=iters as u64 {
+            payloads.push(skein_protocol::encode(&Sensing {
+                agent: 0,
+                seq,
+                stamp_ns: seq * 10_000_000,
+                neighbors: neighbors.clone(),
+            }));
+        }
+        let (mut t_dec, mut t_law, mut t_enc) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+        let now = Instant::now();
+        for bytes in &payloads {
+            let t0 = Instant::now();
+            let Ok(Accepted::New(s)) = intake.accept(bytes, now, &controller) else {
+                continue;
+            };
+            let t1 = Instant::now();
+            let cmd = std::hint::black_box(controller.step(&s.neighbors));
+            let t2 = Instant::now();
+            let msg = CmdVel {
+                agent: 0,
+                seq: s.seq,
+                stamp_ns: s.stamp_ns,
+                vel: cmd.vel,
+                flags: cmd.flags,
+            };
+            skein_protocol::codec::encode_into(&msg, &mut buf);
+            std::hint::black_box(&buf);
+            let t3 = Instant::now();
+            t_dec += t1 - t0;
+            t_law += t2 - t1;
+            t_enc += t3 - t2;
+        }
+        let us = |d: Duration| d.as_secs_f64() * 1e6 / iters as f64;
+        out.push(json!({
+            "neighbors": k,
+            "iterations": iters,
+            "decode_us": us(t_dec),
+            "law_us": us(t_law),
+            "encode_us": us(t_enc),
+            "total_us": us(t_dec + t_law + t_enc),
+            "request_bytes": payloads[0].len(),
+        }));
+    }
+    out
+}
+
+/// A lattice formation of `n` points, 1.2 m apart horizontally and 1 m between layers,
+/// with the complete sensing graph.
+fn lattice(n: usize) -> Vec<[f64; 3]> {
+    let side = ((n as f64).cbrt().ceil() as usize).max(2);
+    (0..n)
+        .map(|i| {
+            [
+                (i % side) as f64 * 1.2,
+                ((i / side) % side) as f64 * 1.2,
+                (i / (side * side)) as f64,
+            ]
+        })
+        .collect()
+}
+
+/// One mission with `n` agent processes; returns the world's `timing.json`.
+async fn mission(
+    dir: &Path,
+    n: usize,
+    clock: ClockMode,
+    rate_hz: f64,
+    duration_s: f64,
+) -> anyhow::Result<Value> {
+    let name = match clock {
+        ClockMode::Lockstep => format!("lockstep-n{n}"),
+        ClockMode::Realtime => format!("realtime-n{n}"),
+    };
+    let mdir = dir.join(name);
+    std::fs::create_dir_all(&mdir)?;
+    let points = lattice(n);
+    let fml = Formation::complete(&format!("lattice-{n}"), points.clone()).map_err(|e| anyhow!("{e}"))?;
+    let (g, _) = skein_designer::complete_graph_gains(&fml, &DesignOptions::default())?;
+    let gains = mdir.join("gains.json");
+    std::fs::write(&gains, serde_json::to_string(&g)? + "\n")?;
+    let pts = |v: &[[f64; 3]]| {
+        v.iter()
+            .map(|p| format!("[{:.3}, {:.3}, {:.3}]", p[0], p[1], p[2]))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    std::fs::write(
+        mdir.join("formation.toml"),
+        format!(
+            "name = \"lattice-{n}\"\npoints = [{}]\ngraph = \"complete\"\n",
+            pts(&points)
+        ),
+    )?;
+    // Start in the air on a 1 m grid, so the formation phase begins at once, and do not
+    // land: every step of the run is a control step.
+    let cols = (n as f64).sqrt().ceil() as usize;
+    let start: Vec<[f64; 3]> = (0..n)
+        .map(|i| [(i % cols) as f64 - 3.0, (i / cols) as f64 + 2.0, 0.7])
+        .collect();
+    let mode = match clock {
+        ClockMode::Lockstep => "lockstep",
+        ClockMode::Realtime => "realtime",
+    };
+    let scenario_path = mdir.join("scenario.toml");
+    std::fs::write(
+        &scenario_path,
+        format!(
+            "formation = \"formation.toml\"\ngains = \"gains.json\"\nduration_s = {duration_s}\nseed = 1\n\
+             [start]\npositions = [{}]\n[vehicle]\nmodel = \"kinematic\"\nmax_speed = 0.5\nradius = 0.1\n\
+             [sensing]\nnoise_std = 0.002\nyaw = \"random\"\n[clock]\nmode = \"{mode}\"\nrate_hz = {rate_hz}\n\
+             [mission]\ntakeoff_height = 0.7\nland = false\n",
+            pts(&start)
+        ),
+    )?;
+    let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow!("{e}"))?;
+    let spec = MissionSpec {
+        scenario,
+        gains_path: gains,
+        run_dir: mdir.clone(),
+        swarm: SWARM.to_owned(),
+        port: None,
+        clock: Some(clock),
+        progress: false,
+    };
+    let outcome = run_mission(spec)
+        .await
+        .with_context(|| format!("mission with {n} agents ({mode})"))?;
+    if !outcome.early_exits.is_empty() {
+        bail!("agents exited early: {:?}", outcome.early_exits);
+    }
+    let p = mdir.join("timing.json");
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    let mut t: Value = serde_json::from_str(&text)?;
+    t["formation_error"] = json!(outcome.summary.formation_error);
+    t["late_steps"] = json!(outcome.summary.late_steps);
+    Ok(t)
+}

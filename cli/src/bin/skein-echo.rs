@@ -1,0 +1,221 @@
+//! `skein-echo`: the bare-Zenoh reference processes for `skein bench`.
+//!
+//! Each mode opens a client session exactly as every Skein process does (`skein-bus`, the
+//! same one-worker runtime), so the numbers `skein bench` compares differ only by what the
+//! agent adds on top of Zenoh:
+//! - `idle`: a session and nothing else (the footprint of a bare client);
+//! - `echo --sub K1 --pub K2`: republishes every payload from K1 on K2 unchanged, with the
+//!   agent's command QoS (the round trip with no controller in it);
+//! - `ping --pub K1 --sub K2`: sends `Sensing` messages on K1 and times the answer on K2
+//!   (from `skein-echo echo` or from a real `skein-agent`), printing JSON stats on stdout.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use clap::{Parser, Subcommand};
+use skein_bus::zenoh;
+use skein_protocol::{cmd_flags, decode, encode, CmdVel, Measurement, Sensing};
+use zenoh::qos::{CongestionControl, Priority};
+
+#[derive(Parser)]
+#[command(
+    name = "skein-echo",
+    about = "Bare Zenoh reference processes for `skein bench`"
+)]
+struct Args {
+    #[command(subcommand)]
+    mode: Mode,
+    #[command(flatten)]
+    bus: skein_bus::BusArgs,
+}
+
+#[derive(Subcommand)]
+enum Mode {
+    /// Open a client session and wait for SIGTERM.
+    Idle,
+    /// Republish every payload from `--sub` on `--pub`.
+    Echo {
+        #[arg(long = "sub")]
+        sub: String,
+        #[arg(long = "pub")]
+        publ: String,
+    },
+    /// Time round trips: a `Sensing` for `--agent` on `--pub`, the answer on `--sub`.
+    Ping {
+        #[arg(long = "pub")]
+        publ: String,
+        #[arg(long = "sub")]
+        sub: String,
+        #[arg(long, default_value_t = 0)]
+        agent: u32,
+        /// Neighbour ids in the measurement (their relative positions are fixed).
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3,4")]
+        neighbors: Vec<u32>,
+        #[arg(long, default_value_t = 2000)]
+        samples: usize,
+        #[arg(long, default_value_t = 200)]
+        warmup: usize,
+        /// Pause between round trips (ms), so each one starts from an idle path.
+        #[arg(long, default_value_t = 1.0)]
+        gap_ms: f64,
+    },
+}
+
+fn main() -> ExitCode {
+    skein_bus::init_logging("warn");
+    let args = Args::parse();
+    let rt = match skein_bus::runtime() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("skein-echo: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(run(args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("skein-echo: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run(args: Args) -> anyhow::Result<()> {
+    let session = args.bus.open().await?;
+    let err = |what: &'static str| move |e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
+    match args.mode {
+        Mode::Idle => skein_bus::shutdown_signal().await,
+        Mode::Echo { sub, publ } => {
+            let s = session
+                .declare_subscriber(sub)
+                .with(zenoh::handlers::RingChannel::new(4))
+                .await
+                .map_err(err("subscribe"))?;
+            let p = session
+                .declare_publisher(publ)
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::RealTime)
+                .express(true)
+                .await
+                .map_err(err("publisher"))?;
+            let shutdown = skein_bus::shutdown_signal();
+            tokio::pin!(shutdown);
+            loop {
+                tokio::select! {
+                    r = s.recv_async() => {
+                        let sample = r.map_err(|e| anyhow::anyhow!("subscriber closed: {e}"))?;
+                        let _ = p.put(sample.payload().clone()).await;
+                    }
+                    _ = &mut shutdown => break,
+                }
+            }
+        }
+        Mode::Ping {
+            publ,
+            sub,
+            agent,
+            neighbors,
+            samples,
+            warmup,
+            gap_ms,
+        } => {
+            let s = session
+                .declare_subscriber(sub)
+                .with(zenoh::handlers::RingChannel::new(16))
+                .await
+                .map_err(err("subscribe"))?;
+            let p = session
+                .declare_publisher(publ)
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::RealTime)
+                .express(true)
+                .await
+                .map_err(err("publisher"))?;
+            // Wait until the other side is subscribed.
+            let t0 = Instant::now();
+            while !p.matching_status().await.map(|m| m.matching()).unwrap_or(false) {
+                if t0.elapsed() > Duration::from_secs(30) {
+                    anyhow::bail!("nobody subscribed to the ping key within 30 s");
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let mut rtts_ns: Vec<u64> = Vec::with_capacity(samples);
+            let mut lost = 0u64;
+            let gap = Duration::from_secs_f64(gap_ms.max(0.0) / 1000.0);
+            let rel = |k: usize| [1.0 + k as f64 * 0.3, 0.5 - k as f64 * 0.2, 0.1 * k as f64];
+            for seq in 1..=(warmup + samples) as u64 {
+                let msg = Sensing {
+                    agent,
+                    seq,
+                    stamp_ns: seq * 10_000_000,
+                    neighbors: neighbors
+                        .iter()
+                        .enumerate()
+                        .map(|(k, &id)| Measurement { id, rel: rel(k) })
+                        .collect(),
+                };
+                let bytes = encode(&msg);
+                let sent = Instant::now();
+                p.put(bytes).await.map_err(err("put"))?;
+                let deadline = sent + Duration::from_millis(500);
+                let got = loop {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    match tokio::time::timeout(left, s.recv_async()).await {
+                        Ok(Ok(sample)) => {
+                            let b = sample.payload().to_bytes();
+                            if answers(&b, seq) {
+                                break Some(sent.elapsed());
+                            }
+                        }
+                        Ok(Err(e)) => anyhow::bail!("subscriber closed: {e}"),
+                        Err(_) => break None,
+                    }
+                };
+                match got {
+                    Some(d) if seq as usize > warmup => rtts_ns.push(d.as_nanos() as u64),
+                    Some(_) => {}
+                    None => lost += 1,
+                }
+                if !gap.is_zero() {
+                    tokio::time::sleep(gap).await;
+                }
+            }
+            rtts_ns.sort_unstable();
+            let q = |p: f64| {
+                if rtts_ns.is_empty() {
+                    f64::NAN
+                } else {
+                    rtts_ns[((rtts_ns.len() - 1) as f64 * p).round() as usize] as f64 / 1000.0
+                }
+            };
+            let mean = rtts_ns.iter().sum::<u64>() as f64 / rtts_ns.len().max(1) as f64 / 1000.0;
+            let out = serde_json::json!({
+                "samples": rtts_ns.len(),
+                "lost": lost,
+                "p50_us": q(0.5),
+                "p90_us": q(0.9),
+                "p99_us": q(0.99),
+                "p999_us": q(0.999),
+                "max_us": q(1.0),
+                "mean_us": mean,
+                "request_bytes": encode(&Sensing {
+                    agent,
+                    seq: 1,
+                    stamp_ns: 1,
+                    neighbors: neighbors.iter().map(|&id| Measurement { id, rel: [0.5; 3] }).collect(),
+                }).len(),
+            });
+            println!("{out}");
+        }
+    }
+    let _ = session.close().await;
+    Ok(())
+}
+
+/// Whether a payload answers round trip `seq`: the echoed `Sensing`, or the agent's
+/// command for it (not a stale-watchdog command).
+fn answers(bytes: &[u8], seq: u64) -> bool {
+    let cmd = decode::<CmdVel>(bytes).is_ok_and(|c| c.seq == seq && c.flags & cmd_flags::STALE == 0);
+    cmd || decode::<Sensing>(bytes).is_ok_and(|s| s.seq == seq)
+}

@@ -1,0 +1,197 @@
+//! Where the world's wall time goes, and how late commands arrive: written to
+//! `timing.json` next to `summary.json` (read by `skein bench`).
+//!
+//! **Per-phase timers** (both clocks): each world step is split into
+//! - `sense`: computing every agent's measurement and encoding it;
+//! - `publish`: the `put`s of those measurements (the fan-out);
+//! - `collect`: waiting for and applying commands (lock-step: until every live agent has
+//!   answered; real time: draining what has arrived);
+//! - `advance`: integrating the vehicles and publishing ground truth;
+//! - `idle`: real time only, sleeping until the next tick.
+//!
+//! **Command lateness** (real time only). Step `k` has a *scheduled* tick instant
+//! `T_k = T_0 + k * period` (the instant tokio's interval was due, not when the world woke
+//! up). The world stamps every command with the instant its subscriber callback received
+//! it, `R_{i,k}`, before any queueing inside the world. Agent `i`'s lateness for step `k`
+//! is `R_{i,k} - T_k`: it includes the world's own wake-up jitter and fan-out (sensing for
+//! step `k` is published after `T_k`), the router hops both ways and the agent's compute.
+//! It is what a vehicle would see: how long after the instant the measurement describes
+//! its new command is in hand.
+//!
+//! A **missed step** is a pair `(i, k)` where sensing for step `k` was published to agent `i`
+//! and no command answering `k` had arrived when the world applied commands at tick `k + 1`
+//! (so the vehicle flew step `k + 1` on an older command). `skipped_ticks` counts ticks the
+//! world itself overran and skipped (every vehicle misses those).
+
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+#[derive(Debug, Default)]
+pub struct PhaseTimers {
+    pub sense: Duration,
+    pub publish: Duration,
+    pub collect: Duration,
+    pub advance: Duration,
+    pub idle: Duration,
+    pub steps: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct PhaseMeansUs {
+    pub sense: f64,
+    pub publish: f64,
+    pub collect: f64,
+    pub advance: f64,
+    pub idle: f64,
+}
+
+impl PhaseTimers {
+    pub fn means_us(&self) -> PhaseMeansUs {
+        let per = |d: Duration| d.as_secs_f64() * 1e6 / self.steps.max(1) as f64;
+        PhaseMeansUs {
+            sense: per(self.sense),
+            publish: per(self.publish),
+            collect: per(self.collect),
+            advance: per(self.advance),
+            idle: per(self.idle),
+        }
+    }
+}
+
+/// How many recent ticks' scheduled instants are kept to compute lateness.
+const RING: usize = 64;
+
+/// Real-time command lateness and missed steps (see the module docs for definitions).
+#[derive(Debug)]
+pub struct Lateness {
+    ticks: [(u64, Option<Instant>); RING],
+    /// Lateness of every command answering a published step, in microseconds.
+    samples_us: Vec<u32>,
+    pub missed_steps: u64,
+    pub skipped_ticks: u64,
+    pub answered_late: u64,
+    last_tick: Option<(u64, Instant)>,
+}
+
+impl Default for Lateness {
+    fn default() -> Self {
+        Lateness {
+            ticks: [(0, None); RING],
+            samples_us: Vec::new(),
+            missed_steps: 0,
+            skipped_ticks: 0,
+            answered_late: 0,
+            last_tick: None,
+        }
+    }
+}
+
+impl Lateness {
+    /// Step `k` was scheduled at `at`.
+    pub fn tick(&mut self, k: u64, at: Instant, period: Duration) {
+        if let Some((_, prev)) = self.last_tick {
+            let gap = at.saturating_duration_since(prev).as_secs_f64() / period.as_secs_f64();
+            if gap > 1.5 {
+                self.skipped_ticks += gap.round() as u64 - 1;
+            }
+        }
+        self.last_tick = Some((k, at));
+        self.ticks[(k as usize) % RING] = (k, Some(at));
+    }
+
+    /// A command answering step `seq` arrived at `received`.
+    pub fn command(&mut self, seq: u64, received: Instant, current_step: u64) {
+        let (k, at) = self.ticks[(seq as usize) % RING];
+        let Some(at) = at.filter(|_| k == seq) else { return };
+        let us = received
+            .saturating_duration_since(at)
+            .as_micros()
+            .min(u32::MAX as u128) as u32;
+        self.samples_us.push(us);
+        if seq + 1 < current_step {
+            self.answered_late += 1;
+        }
+    }
+
+    pub fn missed(&mut self, count: u64) {
+        self.missed_steps += count;
+    }
+
+    pub fn report(&mut self) -> LatenessReport {
+        self.samples_us.sort_unstable();
+        let q = |p: f64| -> f64 {
+            if self.samples_us.is_empty() {
+                return f64::NAN;
+            }
+            let i = ((self.samples_us.len() - 1) as f64 * p).round() as usize;
+            self.samples_us[i] as f64 / 1000.0
+        };
+        LatenessReport {
+            commands: self.samples_us.len() as u64,
+            p50_ms: q(0.5),
+            p99_ms: q(0.99),
+            max_ms: q(1.0),
+            missed_steps: self.missed_steps,
+            skipped_ticks: self.skipped_ticks,
+            answered_late: self.answered_late,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LatenessReport {
+    /// Commands that answered a published step (samples of lateness).
+    pub commands: u64,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+    pub missed_steps: u64,
+    pub skipped_ticks: u64,
+    /// Commands that arrived after the tick that should have applied them.
+    pub answered_late: u64,
+}
+
+/// The contents of `timing.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct TimingReport {
+    pub clock: String,
+    pub agents: usize,
+    pub rate_hz: f64,
+    pub steps: u64,
+    pub wall_time_s: f64,
+    pub sim_time_s: f64,
+    pub steps_per_s: f64,
+    pub real_time_factor: f64,
+    /// Mean wall time per world step in each phase, microseconds.
+    pub phase_us: PhaseMeansUs,
+    /// Measurements re-sent after a lost message (lock-step).
+    pub resent: u64,
+    /// Real time only.
+    pub lateness: Option<LatenessReport>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lateness_and_skips() {
+        let p = Duration::from_millis(20);
+        let t0 = Instant::now();
+        let mut l = Lateness::default();
+        l.tick(0, t0, p);
+        l.command(0, t0 + Duration::from_millis(2), 0);
+        l.tick(1, t0 + p, p);
+        // Tick 2 skipped.
+        l.tick(3, t0 + 3 * p, p);
+        l.command(1, t0 + p + Duration::from_millis(4), 3);
+        l.command(99, t0, 3); // never scheduled: ignored
+        let r = l.report();
+        assert_eq!(r.commands, 2);
+        assert_eq!(r.skipped_ticks, 1);
+        assert_eq!(r.answered_late, 1);
+        assert_eq!(r.max_ms, 4.0);
+        assert!(r.p50_ms >= 2.0 && r.p50_ms <= 4.0);
+    }
+}
