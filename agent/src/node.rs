@@ -37,11 +37,12 @@ impl AgentNode {
             .await
             .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
         // A late command is worse than a lost one: drop under congestion, never block.
+        let express = std::env::var("SKEIN_AGENT_CMD_EXPRESS").is_ok_and(|v| v == "1");
         let publisher = session
             .declare_publisher(keys.cmd_vel(self.id))
             .congestion_control(CongestionControl::Drop)
             .priority(Priority::RealTime)
-            .express(true)
+            .express(express)
             .await
             .map_err(|e| anyhow::anyhow!("declare publisher: {e}"))?;
         let status_pub = session

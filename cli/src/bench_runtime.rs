@@ -126,7 +126,11 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
     for c in &compute {
         println!(
             "  compute     {:3} neighbours: decode {:6.2} us  law {:6.2} us  encode {:5.2} us  total {:6.2} us",
-            c["neighbors"], c["decode_us"], c["law_us"], c["encode_us"], c["total_us"]
+            c["neighbors"],
+            f(c, "decode_us"),
+            f(c, "law_us"),
+            f(c, "encode_us"),
+            f(c, "total_us")
         );
     }
     // 5: lock-step.
@@ -298,9 +302,9 @@ async fn wire(dir: &Path, samples: usize) -> anyhow::Result<(Value, Value, Footp
                 s("--sub"),
                 keys.cmd_vel(0),
                 s("--samples"),
-                samples.to_string(),
+                (samples / RTT_ROUNDS).max(10).to_string(),
                 s("--warmup"),
-                (samples / 10).max(50).to_string(),
+                (samples / RTT_ROUNDS / 10).max(50).to_string(),
             ]))
             .stdin(Stdio::null())
             .stderr(Stdio::inherit())
@@ -313,28 +317,43 @@ async fn wire(dir: &Path, samples: usize) -> anyhow::Result<(Value, Value, Footp
         Ok(v)
     };
 
-    // Bare Zenoh: echo.
-    let mut echo = Proc::spawn(
-        "echo",
-        &echo_bin,
-        &bus(vec![
-            s("echo"),
-            s("--sub"),
-            keys.sensing(0),
-            s("--pub"),
-            keys.cmd_vel(0),
-        ]),
-        &[],
-        &wdir,
-    )?;
-    let zenoh_rtt = tokio::task::block_in_place(|| ping("skein-echo"))?;
-    echo.stop(Duration::from_secs(3)).await;
-
-    // The agent, same path, same request.
+    // Bare Zenoh (echo) and the agent, same path, same request, interleaved in rounds so
+    // that a change in the machine's load hits both alike; the samples are pooled.
     let agent_args = bus(vec![s("--id"), s("0"), s("--gains"), gains.display().to_string()]);
-    let mut agent = Proc::spawn("agent-rtt", &agent_bin, &agent_args, &[], &wdir)?;
-    let agent_rtt = tokio::task::block_in_place(|| ping("skein-agent"))?;
-    agent.stop(Duration::from_secs(3)).await;
+    let echo_args = bus(vec![
+        s("echo"),
+        s("--sub"),
+        keys.sensing(0),
+        s("--pub"),
+        keys.cmd_vel(0),
+    ]);
+    let (mut z_ns, mut a_ns, mut z_lost, mut a_lost) = (Vec::new(), Vec::new(), 0u64, 0u64);
+    for round in 0..RTT_ROUNDS {
+        let mut echo = Proc::spawn(&format!("echo-{round}"), &echo_bin, &echo_args, &[], &wdir)?;
+        let v = tokio::task::block_in_place(|| ping("skein-echo"))?;
+        echo.stop(Duration::from_secs(3)).await;
+        z_lost += v["lost"].as_u64().unwrap_or(0);
+        z_ns.extend(
+            v["rtt_ns"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(Value::as_u64),
+        );
+        let mut agent = Proc::spawn(&format!("agent-rtt-{round}"), &agent_bin, &agent_args, &[], &wdir)?;
+        let v = tokio::task::block_in_place(|| ping("skein-agent"))?;
+        agent.stop(Duration::from_secs(3)).await;
+        a_lost += v["lost"].as_u64().unwrap_or(0);
+        a_ns.extend(
+            v["rtt_ns"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(Value::as_u64),
+        );
+    }
+    let zenoh_rtt = rtt_stats(z_ns, z_lost);
+    let agent_rtt = rtt_stats(a_ns, a_lost);
 
     // Idle footprints: both connected, nothing flowing (the agent's stale watchdog runs).
     let mut idle = Proc::spawn("idle", &echo_bin, &bus(vec![s("idle")]), &[], &wdir)?;
@@ -359,6 +378,26 @@ async fn wire(dir: &Path, samples: usize) -> anyhow::Result<(Value, Value, Footp
     agent.stop(Duration::from_secs(3)).await;
     let _ = router.close().await;
     Ok((zenoh_rtt, agent_rtt, bare, ag))
+}
+
+/// Rounds of (echo, agent) round-trip runs.
+const RTT_ROUNDS: usize = 3;
+
+/// Percentiles (microseconds) of pooled round trips.
+fn rtt_stats(mut ns: Vec<u64>, lost: u64) -> Value {
+    ns.sort_unstable();
+    let q = |p: f64| {
+        if ns.is_empty() {
+            f64::NAN
+        } else {
+            ns[((ns.len() - 1) as f64 * p).round() as usize] as f64 / 1000.0
+        }
+    };
+    let mean = ns.iter().sum::<u64>() as f64 / ns.len().max(1) as f64 / 1000.0;
+    json!({
+        "samples": ns.len(), "lost": lost, "p50_us": q(0.5), "p90_us": q(0.9), "p99_us": q(0.99),
+        "p999_us": q(0.999), "max_us": q(1.0), "mean_us": mean,
+    })
 }
 
 /// The agent's work for one measurement, in this process, against the neighbour count.

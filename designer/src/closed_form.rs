@@ -11,6 +11,7 @@
 
 use skein_config::{Formation, GainsFile};
 
+use crate::blocks::EdgeParams;
 use crate::checks::{self, Measured};
 use crate::kernel::Geometry;
 use crate::linalg::range_basis;
@@ -33,7 +34,21 @@ pub fn complete_graph_gains(
     }
     let basis = range_basis(&geometry.full_kernel());
     let p = &basis * basis.transpose();
-    let mut ar = p - nalgebra::DMatrix::<f64>::identity(3 * n, 3 * n);
+    // A = I - P off the diagonal, read into edge parameters and reassembled, so the block
+    // structure and the row sums hold exactly (the diagonal is forced, as in every design).
+    let params = EdgeParams(
+        edges
+            .iter()
+            .map(|&(i, j)| {
+                [
+                    -p[(3 * i, 3 * j)],
+                    -p[(3 * i + 1, 3 * j)],
+                    -p[(3 * i + 2, 3 * j + 2)],
+                ]
+            })
+            .collect(),
+    );
+    let mut ar = -params.assemble(n, &edges);
     if opts.normalisation == Normalisation::MaxEntry {
         let s = ar.amax();
         ar /= s;

@@ -107,6 +107,12 @@ impl WorldNode {
             ClockMode::Realtime => CongestionControl::Drop,
             ClockMode::Lockstep => CongestionControl::Block,
         };
+        // Not express: zenoh batches the fan-out of N measurements into a few writes. With
+        // express every put is its own write and wake-up; `skein bench` measured the world's
+        // publish phase at 20 agents at 1.4-1.9 ms per step with express and 0.03-0.1 ms
+        // without, and lock-step twice as fast (BENCHMARKS.md). SKEIN_WORLD_SENSING_EXPRESS=1
+        // restores express.
+        let express = std::env::var("SKEIN_WORLD_SENSING_EXPRESS").is_ok_and(|v| v == "1");
         let mut sensing_pubs = Vec::with_capacity(n);
         for i in 0..n as u32 {
             sensing_pubs.push(
@@ -114,7 +120,7 @@ impl WorldNode {
                     .declare_publisher(keys.sensing(i))
                     .congestion_control(sensing_cc)
                     .priority(Priority::RealTime)
-                    .express(true)
+                    .express(express)
                     .await
                     .map_err(|e| anyhow!("declare sensing publisher: {e}"))?,
             );
@@ -177,8 +183,7 @@ impl WorldNode {
         let mode = self.world.scenario().clock.mode;
         let step_timeout = Duration::from_secs_f64(self.world.scenario().clock.step_timeout_s);
         let period = Duration::from_secs_f64(self.world.dt);
-        let mut ticker = tokio::time::interval(period);
-        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut ticker = Ticker::new(period);
         let shutdown = skein_bus::shutdown_signal();
         tokio::pin!(shutdown);
         let mut answered = vec![false; n];
@@ -196,10 +201,14 @@ impl WorldNode {
         let mut answered_seq: Vec<Option<u64>> = vec![None; n];
 
         while !self.world.done() {
+            let mut scheduled = None;
             if mode == ClockMode::Realtime {
                 let idle = Instant::now();
                 tokio::select! {
-                    at = ticker.tick() => lateness.tick(self.world.step, at.into_std(), period),
+                    at = ticker.tick() => {
+                        lateness.tick(self.world.step, at, period);
+                        scheduled = Some(at);
+                    }
                     _ = &mut shutdown => { self.world.operator(skein_protocol::OperatorAction::Land); }
                 }
                 timers.idle += idle.elapsed();
@@ -254,6 +263,9 @@ impl WorldNode {
             }
             let mut last_send = Instant::now();
             timers.publish += last_send - t_publish;
+            if let Some(at) = scheduled {
+                lateness.phases(at, t_sense, last_send);
+            }
             // 2. Collect commands. Lock-step: until every live agent answered step k (or
             // the deadline). Real time: whatever has arrived; the latest command wins.
             answered.iter_mut().for_each(|a| *a = false);
@@ -401,5 +413,50 @@ impl WorldNode {
         let _ = session.put(keys.summary(), json).await;
         let _ = session.close().await;
         Ok(summary)
+    }
+}
+
+/// The real-time clock: tick `k` is due at `T_0 + k * period`. tokio's timers fire on a
+/// 1 ms wheel and round deadlines up, which measured about 1 ms of wake-up delay per tick
+/// (`skein bench`); so the ticker sleeps with tokio until shortly before the deadline and
+/// then with the OS's precise sleep for the rest. A tick the world overran is skipped,
+/// never bunched.
+struct Ticker {
+    t0: Option<Instant>,
+    k: u32,
+    period: Duration,
+}
+
+/// The part of each wait slept precisely rather than on tokio's 1 ms wheel.
+const FINE_SLEEP: Duration = Duration::from_millis(2);
+
+impl Ticker {
+    fn new(period: Duration) -> Ticker {
+        Ticker {
+            t0: None,
+            k: 0,
+            period,
+        }
+    }
+
+    /// Wait for the next tick; returns the instant it was due.
+    async fn tick(&mut self) -> Instant {
+        let t0 = *self.t0.get_or_insert_with(Instant::now);
+        let mut due = t0 + self.period * self.k;
+        let coarse = due.checked_sub(FINE_SLEEP).unwrap_or(due);
+        tokio::time::sleep_until(coarse.into()).await;
+        let left = due.saturating_duration_since(Instant::now());
+        if !left.is_zero() {
+            tokio::task::block_in_place(|| std::thread::sleep(left));
+        }
+        let late = Instant::now().saturating_duration_since(due);
+        if late >= self.period {
+            // Overran: skip the ticks already past.
+            let skip = (late.as_nanos() / self.period.as_nanos()) as u32;
+            self.k += skip;
+            due += self.period * skip;
+        }
+        self.k += 1;
+        due
     }
 }

@@ -68,6 +68,10 @@ pub struct Lateness {
     ticks: [(u64, Option<Instant>); RING],
     /// Lateness of every command answering a published step, in microseconds.
     samples_us: Vec<u32>,
+    /// Per tick: when the world woke up, and when it had published every measurement,
+    /// both after the scheduled instant, in microseconds.
+    wake_us: Vec<u32>,
+    fanout_us: Vec<u32>,
     pub missed_steps: u64,
     pub skipped_ticks: u64,
     pub answered_late: u64,
@@ -79,6 +83,8 @@ impl Default for Lateness {
         Lateness {
             ticks: [(0, None); RING],
             samples_us: Vec::new(),
+            wake_us: Vec::new(),
+            fanout_us: Vec::new(),
             missed_steps: 0,
             skipped_ticks: 0,
             answered_late: 0,
@@ -114,24 +120,38 @@ impl Lateness {
         }
     }
 
+    /// The tick scheduled at `at` woke the world at `woke`; its fan-out ended at `published`.
+    pub fn phases(&mut self, at: Instant, woke: Instant, published: Instant) {
+        let us = |t: Instant| t.saturating_duration_since(at).as_micros().min(u32::MAX as u128) as u32;
+        self.wake_us.push(us(woke));
+        self.fanout_us.push(us(published));
+    }
+
     pub fn missed(&mut self, count: u64) {
         self.missed_steps += count;
     }
 
     pub fn report(&mut self) -> LatenessReport {
-        self.samples_us.sort_unstable();
-        let q = |p: f64| -> f64 {
-            if self.samples_us.is_empty() {
+        for v in [&mut self.samples_us, &mut self.wake_us, &mut self.fanout_us] {
+            v.sort_unstable();
+        }
+        let q = |v: &[u32], p: f64| -> f64 {
+            if v.is_empty() {
                 return f64::NAN;
             }
-            let i = ((self.samples_us.len() - 1) as f64 * p).round() as usize;
-            self.samples_us[i] as f64 / 1000.0
+            let i = ((v.len() - 1) as f64 * p).round() as usize;
+            v[i] as f64 / 1000.0
         };
+        let s = &self.samples_us;
         LatenessReport {
-            commands: self.samples_us.len() as u64,
-            p50_ms: q(0.5),
-            p99_ms: q(0.99),
-            max_ms: q(1.0),
+            commands: s.len() as u64,
+            p50_ms: q(s, 0.5),
+            p99_ms: q(s, 0.99),
+            max_ms: q(s, 1.0),
+            wake_p50_ms: q(&self.wake_us, 0.5),
+            wake_p99_ms: q(&self.wake_us, 0.99),
+            fanout_done_p50_ms: q(&self.fanout_us, 0.5),
+            fanout_done_p99_ms: q(&self.fanout_us, 0.99),
             missed_steps: self.missed_steps,
             skipped_ticks: self.skipped_ticks,
             answered_late: self.answered_late,
@@ -146,6 +166,12 @@ pub struct LatenessReport {
     pub p50_ms: f64,
     pub p99_ms: f64,
     pub max_ms: f64,
+    /// Where the lateness goes: the world's wake-up after the scheduled tick, and the end
+    /// of its fan-out (every measurement put), both after the scheduled tick.
+    pub wake_p50_ms: f64,
+    pub wake_p99_ms: f64,
+    pub fanout_done_p50_ms: f64,
+    pub fanout_done_p99_ms: f64,
     pub missed_steps: u64,
     pub skipped_ticks: u64,
     /// Commands that arrived after the tick that should have applied them.

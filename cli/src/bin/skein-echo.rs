@@ -7,7 +7,8 @@
 //! - `echo --sub K1 --pub K2`: republishes every payload from K1 on K2 unchanged, with the
 //!   agent's command QoS (the round trip with no controller in it);
 //! - `ping --pub K1 --sub K2`: sends `Sensing` messages on K1 and times the answer on K2
-//!   (from `skein-echo echo` or from a real `skein-agent`), printing JSON stats on stdout.
+//!   (from `skein-echo echo` or from a real `skein-agent`), printing the raw round trips
+//!   (ns) as JSON on stdout.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -181,24 +182,10 @@ async fn run(args: Args) -> anyhow::Result<()> {
                     tokio::time::sleep(gap).await;
                 }
             }
-            rtts_ns.sort_unstable();
-            let q = |p: f64| {
-                if rtts_ns.is_empty() {
-                    f64::NAN
-                } else {
-                    rtts_ns[((rtts_ns.len() - 1) as f64 * p).round() as usize] as f64 / 1000.0
-                }
-            };
-            let mean = rtts_ns.iter().sum::<u64>() as f64 / rtts_ns.len().max(1) as f64 / 1000.0;
+            // Raw samples: `skein bench` interleaves several runs and pools them.
             let out = serde_json::json!({
-                "samples": rtts_ns.len(),
                 "lost": lost,
-                "p50_us": q(0.5),
-                "p90_us": q(0.9),
-                "p99_us": q(0.99),
-                "p999_us": q(0.999),
-                "max_us": q(1.0),
-                "mean_us": mean,
+                "rtt_ns": rtts_ns,
                 "request_bytes": encode(&Sensing {
                     agent,
                     seq: 1,

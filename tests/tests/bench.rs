@@ -1,0 +1,69 @@
+//! `skein bench --quick` runs end to end (router, echo and ping processes, an agent, two
+//! small lock-step missions and one real-time mission) and writes JSON with every key the
+//! issue asks for, all finite.
+
+use std::time::Duration;
+
+use skein_tests::*;
+
+#[test]
+fn quick_bench_writes_every_key() {
+    let _g = heavy();
+    let dir = scratch("bench-quick");
+    let out = dir.join("bench.json");
+    let o = skein(
+        &[
+            "bench",
+            "--quick",
+            "--samples",
+            "100",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(
+        o.status.success(),
+        "skein bench failed\nstdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v = read_json(&out);
+    let finite = |k: &str| {
+        let x = v[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{k} missing or not a number: {v:#}"));
+        assert!(x.is_finite(), "{k} = {x}");
+        x
+    };
+    for k in [
+        "zenoh_rtt_p50_us",
+        "zenoh_rtt_p99_us",
+        "agent_rtt_p50_us",
+        "agent_rtt_p99_us",
+        "bare_rss_mb",
+        "agent_rss_mb",
+        "realtime_n100_p99_lateness_ms",
+        "realtime_n100_missed_steps",
+        "bare_threads",
+        "agent_threads",
+    ] {
+        finite(k);
+    }
+    assert!(finite("zenoh_rtt_p50_us") > 0.0 && finite("agent_rtt_p50_us") > 0.0);
+    assert!(finite("bare_rss_mb") > 1.0 && finite("agent_rss_mb") > 1.0);
+    let rtf = v["lockstep_rtf"].as_object().expect("lockstep_rtf is an object");
+    assert!(!rtf.is_empty());
+    for (n, x) in rtf {
+        let x = x.as_f64().unwrap_or(f64::NAN);
+        assert!(x.is_finite() && x > 0.0, "lockstep_rtf[{n}] = {x}");
+    }
+    let compute = v["compute_per_step"].as_array().expect("compute_per_step");
+    assert!(compute.len() >= 3);
+    for c in compute {
+        assert!(
+            c["total_us"].as_f64().is_some_and(|x| x.is_finite() && x > 0.0),
+            "{c}"
+        );
+    }
+}
