@@ -1,12 +1,14 @@
 //! The agent process: one Zenoh client that subscribes to its own sensing key only and
 //! publishes on its own command key only.
 
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use skein_bus::zenoh;
 use skein_protocol::{cmd_flags, encode, AgentStatus, CmdVel, Keys};
 use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
 
 use crate::control::Controller;
 use crate::gridlock::BlockedWatch;
@@ -29,14 +31,12 @@ impl AgentNode {
     pub async fn run(self) -> anyhow::Result<()> {
         let keys = Keys::new(&self.bus.swarm)?;
         let session = self.bus.open().await?;
-        // A small ring: if this process falls behind, old measurements are overwritten
-        // rather than blocking the session (zenoh's default FIFO would block).
-        let sub = session
-            .declare_subscriber(keys.sensing(self.id))
-            .with(zenoh::handlers::RingChannel::new(4))
-            .await
-            .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
         // A late command is worse than a lost one: drop under congestion, never block.
+        // Not express: zenoh then batches the commands of many agents at the router. With
+        // express each command is a batch of its own, the router's real-time queue (2
+        // batches) overflows when N commands arrive together, and `skein bench` saw 60% of
+        // commands dropped at N = 50 in real time (BENCHMARKS.md). SKEIN_AGENT_CMD_EXPRESS=1
+        // restores express.
         let express = std::env::var("SKEIN_AGENT_CMD_EXPRESS").is_ok_and(|v| v == "1");
         let publisher = session
             .declare_publisher(keys.cmd_vel(self.id))
@@ -49,6 +49,76 @@ impl AgentNode {
             .declare_publisher(keys.status(self.id))
             .await
             .map_err(|e| anyhow::anyhow!("declare status publisher: {e}"))?;
+
+        // The control step runs in the subscriber's callback, on zenoh's receive thread:
+        // measurement in, command out, with no hand-over to another thread in between
+        // (`skein bench` counts the hops; see BENCHMARKS.md). The callback only decodes,
+        // computes and enqueues the command, so it never holds the receive path for long,
+        // and nothing queues up behind a slow agent: each measurement is answered or
+        // dropped as it comes, the latest always wins.
+        let shared = Arc::new(Mutex::new(Loop {
+            intake: Intake::new(self.id),
+            watch: BlockedWatch::new(self.gridlock_after_s),
+            buf: Vec::with_capacity(64),
+            drop_log: DropLog::default(),
+        }));
+        let controller = Arc::new(self.controller);
+        let id = self.id;
+        let gridlock_after_s = self.gridlock_after_s;
+        let cb_shared = shared.clone();
+        let cb_controller = controller.clone();
+        let _sub = session
+            .declare_subscriber(keys.sensing(self.id))
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let mut st = cb_shared.lock().unwrap_or_else(|e| e.into_inner());
+                let st = &mut *st;
+                match st.intake.accept(&bytes, Instant::now(), &cb_controller) {
+                    Ok(Accepted::New(s)) => {
+                        let cmd = cb_controller.step(&s.neighbors);
+                        if cmd.flags & cmd_flags::AVOIDING != 0 {
+                            st.intake.counters.avoiding += 1;
+                        }
+                        if cmd.flags & cmd_flags::BLOCKED != 0 {
+                            st.intake.counters.blocked += 1;
+                        }
+                        let law_speed = cmd.law[0].hypot(cmd.law[1]).hypot(cmd.law[2]);
+                        if st.watch.update(s.stamp_ns, cmd.flags, law_speed) {
+                            tracing::warn!(
+                                agent = id,
+                                t = s.stamp_ns as f64 * 1e-9,
+                                "gridlock: avoidance stopped this agent in most of the last {:.1} s while its law asks it to move",
+                                gridlock_after_s
+                            );
+                        }
+                        st.intake.counters.blocked_for_s = st.watch.blocked_for_s(s.stamp_ns);
+                        st.intake.counters.gridlocked = st.watch.gridlocked();
+                        let msg = CmdVel { agent: id, seq: s.seq, stamp_ns: s.stamp_ns, vel: cmd.vel, flags: cmd.flags };
+                        skein_protocol::codec::encode_into(&msg, &mut st.buf);
+                        if let Err(e) = publisher.put(st.buf.as_slice()).wait() {
+                            tracing::warn!("publish command: {e}");
+                        }
+                    }
+                    // `buf` still holds the answer to that sequence number.
+                    Ok(Accepted::Repeat) => {
+                        if let Err(e) = publisher.put(st.buf.as_slice()).wait() {
+                            tracing::warn!("publish command: {e}");
+                        }
+                    }
+                    Err(d) => st.drop_log.log(id, d.kind, &d.reason),
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
+        // Stale and stop commands go out on a second publisher of the same key, so the
+        // callback owns the first one outright.
+        let stale_pub = session
+            .declare_publisher(keys.cmd_vel(self.id))
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::RealTime)
+            .express(express)
+            .await
+            .map_err(|e| anyhow::anyhow!("declare publisher: {e}"))?;
         let _token = session
             .liveliness()
             .declare_token(keys.alive(self.id))
@@ -56,99 +126,68 @@ impl AgentNode {
             .map_err(|e| anyhow::anyhow!("liveliness token: {e}"))?;
         tracing::info!(
             agent = self.id,
-            neighbors = self.controller.neighbor_count(),
-            avoidance = ?self.controller.avoidance(),
+            neighbors = controller.neighbor_count(),
+            avoidance = ?controller.avoidance(),
             key = %keys.sensing(self.id),
             "agent up"
         );
 
-        let mut intake = Intake::new(self.id);
-        let mut watch = BlockedWatch::new(self.gridlock_after_s);
         let mut watchdog = tokio::time::interval(self.stale_after / 2);
         watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut last_status = Instant::now();
-        let mut buf = Vec::with_capacity(64);
-        let mut drop_log = DropLog::default();
         let shutdown = skein_bus::shutdown_signal();
         tokio::pin!(shutdown);
+        let lock = || shared.lock().unwrap_or_else(|e| e.into_inner());
 
         loop {
             tokio::select! {
-                sample = sub.recv_async() => {
-                    let sample = sample.map_err(|e| anyhow::anyhow!("sensing subscriber closed: {e}"))?;
-                    let bytes = sample.payload().to_bytes();
-                    match intake.accept(&bytes, Instant::now(), &self.controller) {
-                        Ok(Accepted::New(s)) => {
-                            let cmd = self.controller.step(&s.neighbors);
-                            if cmd.flags & cmd_flags::AVOIDING != 0 {
-                                intake.counters.avoiding += 1;
-                            }
-                            if cmd.flags & cmd_flags::BLOCKED != 0 {
-                                intake.counters.blocked += 1;
-                            }
-                            let law_speed = cmd.law[0].hypot(cmd.law[1]).hypot(cmd.law[2]);
-                            if watch.update(s.stamp_ns, cmd.flags, law_speed) {
-                                tracing::warn!(
-                                    agent = self.id,
-                                    t = s.stamp_ns as f64 * 1e-9,
-                                    "gridlock: avoidance stopped this agent in most of the last {:.1} s while its law asks it to move",
-                                    self.gridlock_after_s
-                                );
-                            }
-                            intake.counters.blocked_for_s = watch.blocked_for_s(s.stamp_ns);
-                            intake.counters.gridlocked = watch.gridlocked();
-                            let msg = CmdVel { agent: self.id, seq: s.seq, stamp_ns: s.stamp_ns, vel: cmd.vel, flags: cmd.flags };
-                            skein_protocol::codec::encode_into(&msg, &mut buf);
-                            if let Err(e) = publisher.put(buf.as_slice()).await {
-                                tracing::warn!("publish command: {e}");
-                            }
-                        }
-                        // `buf` still holds the answer to that sequence number.
-                        Ok(Accepted::Repeat) => {
-                            if let Err(e) = publisher.put(buf.as_slice()).await {
-                                tracing::warn!("publish command: {e}");
-                            }
-                        }
-                        Err(d) => drop_log.log(self.id, &d.kind, &d.reason),
-                    }
-                }
                 _ = watchdog.tick() => {
-                    let fresh = intake.last_accept().is_some_and(|t| t.elapsed() <= self.stale_after);
+                    let (fresh, seq) = {
+                        let st = lock();
+                        (st.intake.last_accept().is_some_and(|t| t.elapsed() <= self.stale_after), st.intake.last_seq())
+                    };
                     if !fresh {
                         // Lost our sensing: the only safe command is "stay where you are".
-                        intake.counters.stale_commands += 1;
+                        lock().intake.counters.stale_commands += 1;
                         let msg = CmdVel {
                             agent: self.id,
-                            seq: intake.last_seq().unwrap_or(0),
+                            seq: seq.unwrap_or(0),
                             stamp_ns: 0,
                             vel: [0.0; 3],
                             flags: cmd_flags::STALE,
                         };
-                        if let Err(e) = publisher.put(encode(&msg)).await {
+                        if let Err(e) = stale_pub.put(encode(&msg)).await {
                             tracing::warn!("publish stale command: {e}");
                         }
                     }
                     if last_status.elapsed() >= STATUS_PERIOD {
                         last_status = Instant::now();
-                        publish_status(&status_pub, &intake.counters).await;
+                        let counters = lock().intake.counters;
+                        publish_status(&status_pub, &counters).await;
                     }
                 }
                 _ = &mut shutdown => {
-                    tracing::info!(agent = self.id, counters = ?intake.counters, "agent shutting down");
+                    tracing::info!(agent = self.id, counters = ?lock().intake.counters, "agent shutting down");
                     break;
                 }
             }
         }
-        // Leave a last, stopped command behind so the vehicle does not keep the old one.
+        // No more commands from the callback, then a last, stopped command, so the vehicle
+        // does not keep the old one.
+        drop(_sub);
+        let (seq, counters) = {
+            let st = lock();
+            (st.intake.last_seq(), st.intake.counters)
+        };
         let stop = CmdVel {
             agent: self.id,
-            seq: intake.last_seq().unwrap_or(0),
+            seq: seq.unwrap_or(0),
             stamp_ns: 0,
             vel: [0.0; 3],
             flags: cmd_flags::STALE,
         };
-        let _ = publisher.put(encode(&stop)).await;
-        publish_status(&status_pub, &intake.counters).await;
+        let _ = stale_pub.put(encode(&stop)).await;
+        publish_status(&status_pub, &counters).await;
         session
             .close()
             .await
@@ -156,6 +195,15 @@ impl AgentNode {
             .context("closing session")?;
         Ok(())
     }
+}
+
+/// What the subscriber callback owns between measurements.
+struct Loop {
+    intake: Intake,
+    watch: BlockedWatch,
+    /// The last command sent, encoded (re-sent as is for a repeated sequence number).
+    buf: Vec<u8>,
+    drop_log: DropLog,
 }
 
 async fn publish_status(publisher: &zenoh::pubsub::Publisher<'_>, status: &AgentStatus) {

@@ -147,6 +147,12 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
             f(&t["phase_us"], "collect"),
             f(&t["phase_us"], "advance"),
         );
+        println!(
+            "              CPU per step: {:.0} us per agent, world {:.0} us, router {:.0} us",
+            f(&t["cpu"], "agent_us_per_step"),
+            f(&t["cpu"], "world_us_per_step"),
+            f(&t["cpu"], "router_us_per_step"),
+        );
         lockstep.push((n, t));
     }
     // 6: real time.
@@ -161,6 +167,14 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         realtime["steps"].as_u64().unwrap_or(0) * rt_n as u64,
         late["skipped_ticks"]
     );
+    println!(
+        "              wake-up p99 {:.2} ms, fan-out done p99 {:.2} ms after the tick; CPU per step: {:.0} us per agent, world {:.0} us, router {:.0} us",
+        f(late, "wake_p99_ms"),
+        f(late, "fanout_done_p99_ms"),
+        f(&realtime["cpu"], "agent_us_per_step"),
+        f(&realtime["cpu"], "world_us_per_step"),
+        f(&realtime["cpu"], "router_us_per_step"),
+    );
     let load_after = loadavg();
 
     let rtf: serde_json::Map<String, Value> = lockstep
@@ -170,6 +184,10 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
     let sps: serde_json::Map<String, Value> = lockstep
         .iter()
         .map(|(n, t)| (n.to_string(), t["steps_per_s"].clone()))
+        .collect();
+    let cpu: serde_json::Map<String, Value> = lockstep
+        .iter()
+        .map(|(n, t)| (n.to_string(), t["cpu"]["agent_us_per_step"].clone()))
         .collect();
     let phases: serde_json::Map<String, Value> = lockstep
         .iter()
@@ -199,6 +217,7 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         "lockstep_rtf": rtf,
         "lockstep_steps_per_s": sps,
         "lockstep_world_phase_us": phases,
+        "lockstep_agent_cpu_us_per_step": cpu,
         "realtime_n": rt_n,
         "realtime_rate_hz": REALTIME_HZ,
         "realtime_n100_p50_lateness_ms": f(late, "p50_ms"),
@@ -571,6 +590,7 @@ async fn mission(
         clock: Some(clock),
         progress: false,
     };
+    let cpu_before = skein_deploy::cpu_seconds("self").unwrap_or(0.0);
     let outcome = run_mission(spec)
         .await
         .with_context(|| format!("mission with {n} agents ({mode})"))?;
@@ -582,5 +602,18 @@ async fn mission(
     let mut t: Value = serde_json::from_str(&text)?;
     t["formation_error"] = json!(outcome.summary.formation_error);
     t["late_steps"] = json!(outcome.summary.late_steps);
+    // CPU per control step, from /proc: what the machine pays per step, much less
+    // sensitive to other load than wall-clock numbers are.
+    let steps = t["steps"].as_f64().unwrap_or(0.0).max(1.0);
+    let c = outcome.cpu;
+    let router_s = (c.launcher_s - cpu_before).max(0.0);
+    t["cpu"] = json!({
+        "agents_s": c.agents_s,
+        "world_s": c.world_s,
+        "router_and_launcher_s": router_s,
+        "agent_us_per_step": c.agents_s / (steps * n as f64) * 1e6,
+        "world_us_per_step": c.world_s / steps * 1e6,
+        "router_us_per_step": router_s / steps * 1e6,
+    });
     Ok(t)
 }

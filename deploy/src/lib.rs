@@ -10,4 +10,4 @@ pub mod faults;
 pub mod mission;
 pub mod procs;
 
-pub use mission::{run_mission, MissionOutcome, MissionSpec};
+pub use mission::{cpu_seconds, run_mission, CpuTimes, MissionOutcome, MissionSpec};

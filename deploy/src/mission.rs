@@ -30,6 +30,29 @@ pub struct MissionOutcome {
     pub endpoint: String,
     /// Agents that exited before the end of the mission, with how.
     pub early_exits: Vec<(u32, String)>,
+    /// CPU time (user + system, seconds) used by the processes over the mission, read
+    /// from /proc when the world has finished: all agents together, the world, and this
+    /// launcher (which hosts the router). Zero where /proc is not available.
+    pub cpu: CpuTimes,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CpuTimes {
+    pub agents_s: f64,
+    pub world_s: f64,
+    pub launcher_s: f64,
+}
+
+/// utime + stime of a process, seconds (Linux /proc; None elsewhere or once reaped).
+pub fn cpu_seconds(pid: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &text[text.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    Some(ticks / hz)
 }
 
 pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
@@ -76,6 +99,8 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     }
     world_args.extend(common.iter().cloned());
     let mut world = Proc::spawn("world", &world_bin, &world_args, &[], &spec.run_dir)?;
+    let world_pid = world.pid();
+    // The world reports its own CPU time at the end (it is reaped before we could read it).
 
     let mut agents = Vec::with_capacity(n);
     let mut agent_args = Vec::with_capacity(n);
@@ -114,7 +139,11 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     let mut tick = tokio::time::interval(Duration::from_millis(1000));
     let mut interrupts = 0;
     let started = Instant::now();
+    let mut world_cpu = 0.0;
     let world_status = loop {
+        if let Some(c) = world_pid.and_then(|p| cpu_seconds(&p.to_string())) {
+            world_cpu = c;
+        }
         tokio::select! {
             st = world.wait() => break st.context("waiting for the world")?,
             _ = tokio::signal::ctrl_c() => {
@@ -182,6 +211,14 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         }
     };
 
+    let cpu = CpuTimes {
+        agents_s: agents
+            .iter()
+            .filter_map(|a| a.pid().and_then(|p| cpu_seconds(&p.to_string())))
+            .sum(),
+        world_s: world_cpu,
+        launcher_s: cpu_seconds("self").unwrap_or(0.0),
+    };
     for a in &mut agents {
         a.stop(Duration::from_secs(3)).await;
     }
@@ -203,6 +240,7 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         summary,
         endpoint,
         early_exits,
+        cpu,
     })
 }
 
