@@ -61,6 +61,7 @@ impl AgentNode {
             watch: BlockedWatch::new(self.gridlock_after_s),
             buf: Vec::with_capacity(64),
             drop_log: DropLog::default(),
+            stopped: false,
         }));
         let controller = Arc::new(self.controller);
         let id = self.id;
@@ -73,6 +74,9 @@ impl AgentNode {
                 let bytes = sample.payload().to_bytes();
                 let mut st = cb_shared.lock().unwrap_or_else(|e| e.into_inner());
                 let st = &mut *st;
+                if st.stopped {
+                    return;
+                }
                 match st.intake.accept(&bytes, Instant::now(), &cb_controller) {
                     Ok(Accepted::New(s)) => {
                         let cmd = cb_controller.step(&s.neighbors);
@@ -172,13 +176,15 @@ impl AgentNode {
                 }
             }
         }
-        // No more commands from the callback, then a last, stopped command, so the vehicle
-        // does not keep the old one.
-        drop(_sub);
+        // No more commands from the callback (it checks `stopped` under the same lock it
+        // publishes under), then a last, stopped command, so the vehicle does not keep the
+        // old one.
         let (seq, counters) = {
-            let st = lock();
+            let mut st = lock();
+            st.stopped = true;
             (st.intake.last_seq(), st.intake.counters)
         };
+        drop(_sub);
         let stop = CmdVel {
             agent: self.id,
             seq: seq.unwrap_or(0),
@@ -204,6 +210,9 @@ struct Loop {
     /// The last command sent, encoded (re-sent as is for a repeated sequence number).
     buf: Vec<u8>,
     drop_log: DropLog,
+    /// Set at shutdown, under the lock, before the final stop command: no callback can
+    /// publish after it.
+    stopped: bool,
 }
 
 async fn publish_status(publisher: &zenoh::pubsub::Publisher<'_>, status: &AgentStatus) {

@@ -76,6 +76,19 @@ impl ProcessFaults {
         for (at, a) in &due {
             self.log
                 .push(format!("{a:?} at {t_s:.2} s (scheduled {at:.2} s)"));
+            // `restart_after_s` counts from the kill as it happened: the launcher polls
+            // mission time, and a fast lock-step run can be well past `at` by then.
+            if let Action::Kill(i) = a {
+                let lag = t_s - at;
+                if lag > 0.0 {
+                    for (when, r) in &mut self.pending {
+                        if matches!(r, Action::Restart(j) if j == i) {
+                            *when += lag;
+                        }
+                    }
+                    self.pending.sort_by(|a, b| a.0.total_cmp(&b.0));
+                }
+            }
         }
         due.into_iter().map(|(_, a)| a).collect()
     }
@@ -108,7 +121,9 @@ mod tests {
         assert!(f.due(0.9).is_empty());
         assert_eq!(f.due(2.5), vec![Action::RestartRouter(0.5), Action::Kill(2)]);
         assert!(f.due(2.6).is_empty());
-        assert_eq!(f.due(5.0), vec![Action::Restart(2)]);
+        // The kill happened 0.5 s late, so the restart (3 s after it) moves to 5.5 s.
+        assert!(f.due(5.0).is_empty());
+        assert_eq!(f.due(5.5), vec![Action::Restart(2)]);
         assert!(f.is_empty());
         assert_eq!(f.log.len(), 3);
     }
