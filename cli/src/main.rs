@@ -3,6 +3,7 @@
 //! router, the world from skein-sim and one skein-agent process per vehicle).
 
 mod bench;
+mod bench_runtime;
 mod campaign;
 mod design;
 mod run;
@@ -42,6 +43,9 @@ enum Command {
     Robustness(study::RobustnessArgs),
     /// Measure lock-step speed (steps/s, real-time factor) per vehicle model and swarm size.
     BenchSim(study::BenchArgs),
+    /// Runtime speed and footprint against Zenoh itself: round trips, RSS/threads, compute
+    /// per step, lock-step real-time factor up to N = 100, real-time lateness (table + JSON).
+    Bench(bench_runtime::BenchArgs),
     /// Fly the paper's experiment in real time: 5 vehicles, square pyramid, take off, form, land.
     Demo {
         /// Run directory (default: runs/demo-<unix time>).
@@ -59,6 +63,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run::main(a),
         Command::Sweep(a) => run::sweep(a),
         Command::Campaign(a) => campaign::main(a),
+        Command::Bench(a) => bench_runtime::main(a),
         Command::Demo { out } => run::demo(out),
         Command::Robustness(a) => study::robustness(a),
         Command::BenchSim(a) => study::bench(a),

@@ -244,7 +244,9 @@ fn robustness_rows() -> Vec<(&'static str, String, String, &'static str, Setup)>
         rows.push((
             "tilted frames",
             format!("tilt-{deg}"),
-            format!("every agent's frame tilted {deg} degrees (random horizontal axis), measurements and u alike"),
+            format!(
+                "every agent's frame tilted {deg} degrees (random horizontal axis), measurements and u alike"
+            ),
             "not claimed (see below)",
             base().disturbance(&format!("frame_tilt_deg = {deg}.0")),
         ));

@@ -20,6 +20,7 @@
 //! - [`faults`]: scripted sensing faults (stall, loss, latency).
 //! - [`intake`]: checking commands and operator messages, with drop counters.
 //! - [`node`]: the world process around it.
+//! - [`timing`]: per-phase timers and real-time command lateness (`timing.json`).
 
 pub mod disturbance;
 pub mod faults;
@@ -34,6 +35,7 @@ pub mod node;
 pub mod quadrotor;
 pub mod sensing;
 pub mod sensing_node;
+pub mod timing;
 pub mod tracker;
 pub mod vehicle;
 pub mod world;

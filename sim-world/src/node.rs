@@ -28,6 +28,7 @@ use zenoh::qos::{CongestionControl, Priority};
 
 use crate::faults::SensingFaults;
 use crate::intake::{check_command, check_operator, log_drop, IntakeCounters};
+use crate::timing::{Lateness, PhaseTimers, TimingReport};
 use crate::world::World;
 
 pub struct WorldNode {
@@ -46,7 +47,8 @@ pub struct WorldNode {
 const RESEND_AFTER: Duration = Duration::from_millis(25);
 
 enum Event {
-    Cmd(CmdVel),
+    /// A command and the instant the subscriber callback received it.
+    Cmd(CmdVel, Instant),
     Alive(u32, bool),
     SensingAlive(bool),
     SensingTick(SensingTick),
@@ -80,7 +82,7 @@ impl WorldNode {
                     &kcount,
                 ) {
                     Ok(c) => {
-                        let _ = ktx.send(Event::Cmd(c));
+                        let _ = ktx.send(Event::Cmd(c, Instant::now()));
                     }
                     Err(e) => log_drop(&kcount, &e),
                 }
@@ -151,6 +153,12 @@ impl WorldNode {
             ClockMode::Realtime => CongestionControl::Drop,
             ClockMode::Lockstep => CongestionControl::Block,
         };
+        // Not express: zenoh batches the fan-out of N measurements into a few writes. With
+        // express every put is its own write and wake-up; `skein bench` measured the world's
+        // publish phase at 20 agents at 1.4-1.9 ms per step with express and 0.03-0.1 ms
+        // without, and lock-step twice as fast (BENCHMARKS.md). SKEIN_WORLD_SENSING_EXPRESS=1
+        // restores express.
+        let express = std::env::var("SKEIN_WORLD_SENSING_EXPRESS").is_ok_and(|v| v == "1");
         let mut sensing_pubs = Vec::with_capacity(n);
         if !vicon {
             for i in 0..n as u32 {
@@ -159,7 +167,7 @@ impl WorldNode {
                         .declare_publisher(keys.sensing(i))
                         .congestion_control(cc)
                         .priority(Priority::RealTime)
-                        .express(true)
+                        .express(express)
                         .await
                         .map_err(|e| anyhow!("declare sensing publisher: {e}"))?,
                 );
@@ -259,8 +267,7 @@ impl WorldNode {
         let wall0 = Instant::now();
         let step_timeout = Duration::from_secs_f64(self.world.scenario().clock.step_timeout_s);
         let period = Duration::from_secs_f64(self.world.dt);
-        let mut ticker = tokio::time::interval(period);
-        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut ticker = Ticker::new(period);
         let shutdown = skein_bus::shutdown_signal();
         tokio::pin!(shutdown);
         let mut answered = vec![false; n];
@@ -268,13 +275,25 @@ impl WorldNode {
         let mut last_phase = Phase::Waiting;
         let mut resent = 0u64;
         let mut frames_total = 0u64;
+        let mut timers = PhaseTimers::default();
+        let mut lateness = Lateness::default();
+        // Real time: the sequence number each agent's answer had to echo for the previous
+        // step (unknown with the vicon source), and the newest one each agent answered.
+        let mut prev_expect: Vec<Option<u64>> = vec![None; n];
+        let mut answered_seq: Vec<Option<u64>> = vec![None; n];
 
         while !self.world.done() {
+            let mut scheduled = None;
             if mode == ClockMode::Realtime {
+                let idle = Instant::now();
                 tokio::select! {
-                    _ = ticker.tick() => {}
+                    at = ticker.tick() => {
+                        lateness.tick(self.world.step, at, period);
+                        scheduled = Some(at);
+                    }
                     _ = &mut shutdown => { self.world.operator(skein_protocol::OperatorAction::Land); }
                 }
+                timers.idle += idle.elapsed();
             }
             // Lock-step with no live agent at all (every agent lost, or the router is
             // restarting): wait for one to come back rather than fly on without them.
@@ -310,6 +329,8 @@ impl WorldNode {
             // answer must echo (`None`: nothing was delivered to it, so nothing is waited
             // for); `expect` itself is `None` while not known yet (vicon: the sensing
             // service has not said whom it measured).
+            let t_sense = Instant::now();
+            let mut t_publish = t_sense;
             let mut sensing: Vec<Option<Vec<u8>>> = vec![None; n];
             let mut expect: Option<Vec<Option<u64>>> = None;
             if vicon {
@@ -331,6 +352,8 @@ impl WorldNode {
                 for (i, s) in delivered.iter().enumerate() {
                     sensing[i] = s.as_ref().map(encode);
                 }
+                t_publish = Instant::now();
+                timers.sense += t_publish - t_sense;
                 for (p, s) in sensing_pubs.iter().zip(&sensing) {
                     if let Some(s) = s {
                         if let Err(e) = p.put(s.as_slice()).await {
@@ -352,6 +375,10 @@ impl WorldNode {
                 let _ = tick_pub.put(tick(Vec::new())).await;
             }
             let mut last_send = Instant::now();
+            timers.publish += last_send - t_publish;
+            if let Some(at) = scheduled {
+                lateness.phases(at, t_sense, last_send);
+            }
             // 2. Collect commands. Lock-step: until every live agent measured at step k
             // answered (or the deadline). Real time: whatever has arrived; the latest
             // command wins.
@@ -413,8 +440,13 @@ impl WorldNode {
                     }
                 };
                 match ev {
-                    Event::Cmd(c) => {
+                    Event::Cmd(c, received) => {
                         let stale = c.flags & cmd_flags::STALE != 0;
+                        if mode == ClockMode::Realtime && !stale {
+                            lateness.command(c.seq, received, k);
+                            let a = &mut answered_seq[c.agent as usize];
+                            *a = Some(a.map_or(c.seq, |s| s.max(c.seq)));
+                        }
                         let owed = expect
                             .as_ref()
                             .and_then(|e| e.get(c.agent as usize).copied().flatten());
@@ -505,13 +537,29 @@ impl WorldNode {
                     }
                 }
             }
+            if mode == ClockMode::Realtime {
+                // Step k-1's commands are applied now: count the agents still without one.
+                // (`prev_expect` is last step's; this step's becomes it below.)
+                let missed = (0..n)
+                    .filter(|&i| matches!(prev_expect[i], Some(s) if answered_seq[i].is_none_or(|a| a < s)))
+                    .count();
+                lateness.missed(missed as u64);
+            }
+            match &expect {
+                Some(e) => prev_expect.clone_from(e),
+                None => prev_expect.iter_mut().for_each(|x| *x = None),
+            }
             // 3. Advance and publish ground truth.
+            let t_advance = Instant::now();
+            timers.collect += t_advance - last_send;
             self.world.advance();
             if self.world.phase() != last_phase {
                 last_phase = self.world.phase();
                 tracing::info!(phase = ?last_phase, t = self.world.t_s(), err = self.world.formation_error(), "phase");
             }
             let _ = state_pub.put(encode(&self.world.state())).await;
+            timers.advance += t_advance.elapsed();
+            timers.steps += 1;
         }
 
         if resent > 0 {
@@ -531,6 +579,25 @@ impl WorldNode {
             tracing::info!(counters = ?faults.counters, "sensing faults applied");
         }
         let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        let timing = TimingReport {
+            clock: summary.clock.clone(),
+            agents: n,
+            rate_hz: 1.0 / self.world.dt,
+            steps: timers.steps,
+            wall_time_s: summary.wall_time_s,
+            sim_time_s: summary.sim_time_s,
+            steps_per_s: timers.steps as f64 / summary.wall_time_s.max(1e-9),
+            real_time_factor: summary.sim_time_s / summary.wall_time_s.max(1e-9),
+            phase_us: timers.means_us(),
+            resent,
+            lateness: (mode == ClockMode::Realtime).then(|| lateness.report()),
+        };
+        if let Some(dir) = &self.out_dir {
+            let p = dir.join("timing.json");
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let text = serde_json::to_string_pretty(&timing).expect("timing serialises");
+            std::fs::write(&p, text + "\n").with_context(|| format!("writing {}", p.display()))?;
+        }
         if let Some(dir) = &self.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             let p = dir.join("summary.json");
@@ -539,5 +606,50 @@ impl WorldNode {
         let _ = session.put(keys.summary(), json).await;
         let _ = session.close().await;
         Ok(summary)
+    }
+}
+
+/// The real-time clock: tick `k` is due at `T_0 + k * period`. tokio's timers fire on a
+/// 1 ms wheel and round deadlines up, which measured about 1 ms of wake-up delay per tick
+/// (`skein bench`); so the ticker sleeps with tokio until shortly before the deadline and
+/// then with the OS's precise sleep for the rest. A tick the world overran is skipped,
+/// never bunched.
+struct Ticker {
+    t0: Option<Instant>,
+    k: u32,
+    period: Duration,
+}
+
+/// The part of each wait slept precisely rather than on tokio's 1 ms wheel.
+const FINE_SLEEP: Duration = Duration::from_millis(2);
+
+impl Ticker {
+    fn new(period: Duration) -> Ticker {
+        Ticker {
+            t0: None,
+            k: 0,
+            period,
+        }
+    }
+
+    /// Wait for the next tick; returns the instant it was due.
+    async fn tick(&mut self) -> Instant {
+        let t0 = *self.t0.get_or_insert_with(Instant::now);
+        let mut due = t0 + self.period * self.k;
+        let coarse = due.checked_sub(FINE_SLEEP).unwrap_or(due);
+        tokio::time::sleep_until(coarse.into()).await;
+        let left = due.saturating_duration_since(Instant::now());
+        if !left.is_zero() {
+            tokio::task::block_in_place(|| std::thread::sleep(left));
+        }
+        let late = Instant::now().saturating_duration_since(due);
+        if late >= self.period {
+            // Overran: skip the ticks already past.
+            let skip = (late.as_nanos() / self.period.as_nanos()) as u32;
+            self.k += skip;
+            due += self.period * skip;
+        }
+        self.k += 1;
+        due
     }
 }
