@@ -17,9 +17,52 @@ pub enum BusError {
     #[error("zenoh configuration: {0}")]
     Config(String),
     #[error(
-        "cannot open a zenoh session to {endpoints}: {reason} (is the router running? `skein` starts one)"
+        "cannot open a zenoh session to {endpoints}: {reason} (is the router running? `skein` starts one; \
+         a router with access control also refuses missing or wrong credentials)"
     )]
     Open { endpoints: String, reason: String },
+}
+
+/// A Zenoh user name and password (the router checks them against its dictionary and
+/// applies that user's access-control rules). `Debug` never prints the password.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Credentials {
+    pub user: String,
+    pub password: String,
+}
+
+impl std::fmt::Debug for Credentials {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Credentials")
+            .field("user", &self.user)
+            .field("password", &"<redacted>")
+            .finish()
+    }
+}
+
+/// Environment variables that carry credentials to a process (never the command line,
+/// which any local user can read in `ps`).
+pub const ENV_USER: &str = "SKEIN_ZENOH_USER";
+pub const ENV_PASSWORD: &str = "SKEIN_ZENOH_PASSWORD";
+
+impl Credentials {
+    /// `SKEIN_ZENOH_USER` and `SKEIN_ZENOH_PASSWORD`, both or neither.
+    pub fn from_env() -> Result<Option<Credentials>, BusError> {
+        match (std::env::var(ENV_USER), std::env::var(ENV_PASSWORD)) {
+            (Ok(user), Ok(password)) => Ok(Some(Credentials { user, password })),
+            (Err(_), Err(_)) => Ok(None),
+            _ => Err(BusError::Config(format!(
+                "set both {ENV_USER} and {ENV_PASSWORD}, or neither"
+            ))),
+        }
+    }
+
+    /// Put these credentials into a zenoh config (`transport/auth/usrpwd`).
+    pub fn apply(&self, cfg: &mut zenoh::Config) -> Result<(), BusError> {
+        let q = |s: &str| serde_json::to_string(s).expect("strings serialise");
+        set(cfg, "transport/auth/usrpwd/user", &q(&self.user))?;
+        set(cfg, "transport/auth/usrpwd/password", &q(&self.password))
+    }
 }
 
 /// Command-line options every process that joins a swarm accepts.
@@ -37,6 +80,10 @@ pub struct BusArgs {
     /// Seconds to wait for the router at start-up before giving up.
     #[arg(long, env = "SKEIN_CONNECT_TIMEOUT_S", default_value_t = 30.0)]
     pub connect_timeout_s: f64,
+    /// Credentials set by the program itself; they win over the environment, which wins
+    /// over `--zenoh-config`.
+    #[arg(skip)]
+    pub credentials: Option<Credentials>,
 }
 
 impl BusArgs {
@@ -46,12 +93,23 @@ impl BusArgs {
             swarm: swarm.to_owned(),
             zenoh_config: None,
             connect_timeout_s: 30.0,
+            credentials: None,
         }
     }
 
-    /// Open a client session. Credentials come from `SKEIN_ZENOH_USER` /
-    /// `SKEIN_ZENOH_PASSWORD` (environment, so they never show up in `ps`).
+    /// Open a client session. Credentials: `self.credentials`, else `SKEIN_ZENOH_USER` /
+    /// `SKEIN_ZENOH_PASSWORD` (environment, so they never show up in `ps`), else whatever
+    /// the `--zenoh-config` file holds.
     pub async fn open(&self) -> Result<Session, BusError> {
+        let cfg = self.client_config()?;
+        zenoh::open(cfg).await.map_err(|e| BusError::Open {
+            endpoints: self.connect.join(","),
+            reason: e.to_string(),
+        })
+    }
+
+    /// The client configuration [`open`](Self::open) uses.
+    pub fn client_config(&self) -> Result<zenoh::Config, BusError> {
         let mut cfg = match &self.zenoh_config {
             Some(p) => {
                 zenoh::Config::from_file(p).map_err(|e| BusError::Config(format!("{}: {e}", p.display())))?
@@ -64,25 +122,14 @@ impl BusArgs {
         let timeout_ms = (self.connect_timeout_s.max(0.0) * 1000.0) as i64;
         set(&mut cfg, "connect/timeout_ms", &timeout_ms.to_string())?;
         common(&mut cfg)?;
-        if let (Ok(user), Ok(password)) = (
-            std::env::var("SKEIN_ZENOH_USER"),
-            std::env::var("SKEIN_ZENOH_PASSWORD"),
-        ) {
-            set(
-                &mut cfg,
-                "transport/auth/usrpwd/user",
-                &serde_json::to_string(&user).unwrap(),
-            )?;
-            set(
-                &mut cfg,
-                "transport/auth/usrpwd/password",
-                &serde_json::to_string(&password).unwrap(),
-            )?;
+        let creds = match &self.credentials {
+            Some(c) => Some(c.clone()),
+            None => Credentials::from_env()?,
+        };
+        if let Some(c) = creds {
+            c.apply(&mut cfg)?;
         }
-        zenoh::open(cfg).await.map_err(|e| BusError::Open {
-            endpoints: self.connect.join(","),
-            reason: e.to_string(),
-        })
+        Ok(cfg)
     }
 }
 
@@ -100,7 +147,8 @@ fn common(cfg: &mut zenoh::Config) -> Result<(), BusError> {
     Ok(())
 }
 
-fn set(cfg: &mut zenoh::Config, key: &str, value: &str) -> Result<(), BusError> {
+/// Set one configuration key to a JSON5 value, with the key in the error.
+pub fn set(cfg: &mut zenoh::Config, key: &str, value: &str) -> Result<(), BusError> {
     cfg.insert_json5(key, value)
         .map_err(|e| BusError::Config(format!("{key} = {value}: {e}")))
 }
@@ -111,6 +159,19 @@ pub async fn open_router(
     listen: &[String],
     config_file: Option<&std::path::Path>,
 ) -> Result<Session, BusError> {
+    let cfg = router_config(listen, config_file)?;
+    zenoh::open(cfg).await.map_err(|e| BusError::Open {
+        endpoints: listen.join(","),
+        reason: e.to_string(),
+    })
+}
+
+/// A router configuration listening on `listen`, starting from a JSON5 config file (ACL,
+/// credentials dictionary).
+pub fn router_config(
+    listen: &[String],
+    config_file: Option<&std::path::Path>,
+) -> Result<zenoh::Config, BusError> {
     let mut cfg = match config_file {
         Some(p) => {
             zenoh::Config::from_file(p).map_err(|e| BusError::Config(format!("{}: {e}", p.display())))?
@@ -122,10 +183,7 @@ pub async fn open_router(
     set(&mut cfg, "listen/endpoints", &eps)?;
     set(&mut cfg, "connect/endpoints", "[]")?;
     common(&mut cfg)?;
-    zenoh::open(cfg).await.map_err(|e| BusError::Open {
-        endpoints: listen.join(","),
-        reason: e.to_string(),
-    })
+    Ok(cfg)
 }
 
 /// A small multi-thread runtime, as zenoh requires, with one worker: an agent has one

@@ -581,15 +581,8 @@ async fn mission(
         ),
     )?;
     let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow!("{e}"))?;
-    let spec = MissionSpec {
-        scenario,
-        gains_path: gains,
-        run_dir: mdir.clone(),
-        swarm: SWARM.to_owned(),
-        port: None,
-        clock: Some(clock),
-        progress: false,
-    };
+    let mut spec = MissionSpec::new(scenario, gains, mdir.clone(), SWARM.to_owned());
+    spec.clock = Some(clock);
     let cpu_before = skein_deploy::cpu_seconds("self").unwrap_or(0.0);
     let outcome = run_mission(spec)
         .await
@@ -606,7 +599,9 @@ async fn mission(
     // sensitive to other load than wall-clock numbers are.
     let steps = t["steps"].as_f64().unwrap_or(0.0).max(1.0);
     let c = outcome.cpu;
-    let router_s = (c.launcher_s - cpu_before).max(0.0);
+    // The router is its own process now; the launcher (a client that only watches) is
+    // counted with it, as before.
+    let router_s = c.router_s + (c.launcher_s - cpu_before).max(0.0);
     t["cpu"] = json!({
         "agents_s": c.agents_s,
         "world_s": c.world_s,

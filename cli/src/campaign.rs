@@ -227,15 +227,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         };
         let gains_path = dir.join("gains.json");
         gains.write(&gains_path)?;
-        let spec = MissionSpec {
-            scenario,
-            gains_path,
-            run_dir: dir.clone(),
-            swarm: format!("campaign{k}"),
-            port: None,
-            clock: None,
-            progress: false,
-        };
+        let spec = MissionSpec::new(scenario, gains_path, dir.clone(), format!("campaign{k}"));
         let s = match rt.block_on(run_mission(spec)) {
             Ok(o) => o.summary,
             Err(e) => {

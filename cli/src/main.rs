@@ -5,7 +5,9 @@
 mod bench;
 mod bench_runtime;
 mod campaign;
+mod containers;
 mod design;
+mod ops;
 mod run;
 mod study;
 
@@ -52,6 +54,20 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Fly a scenario in real time as separate processes until it ends or Ctrl-C lands it.
+    Up(run::UpArgs),
+    /// List a running swarm's live agents: rates, staleness, dropped-message counters.
+    Status(ops::StatusArgs),
+    /// Land every vehicle of a running swarm.
+    Land(ops::OpArgs),
+    /// Emergency stop: every vehicle stops at once and lands.
+    Estop(ops::OpArgs),
+    /// Build container images (router, world, agent) FROM scratch, without a registry.
+    Images(containers::ImagesArgs),
+    /// Write a docker-compose directory for a scenario (router, world, one service per agent).
+    Compose(containers::ComposeArgs),
+    /// Run a swarm router with access control (as the skein-router binary does).
+    Router(skein_deploy::router::RouterArgs),
 }
 
 fn main() -> ExitCode {
@@ -67,6 +83,13 @@ fn main() -> ExitCode {
         Command::Demo { out } => run::demo(out),
         Command::Robustness(a) => study::robustness(a),
         Command::BenchSim(a) => study::bench(a),
+        Command::Up(a) => run::up(a),
+        Command::Status(a) => ops::status(a),
+        Command::Land(a) => ops::act(a, skein_protocol::OperatorAction::Land),
+        Command::Estop(a) => ops::act(a, skein_protocol::OperatorAction::EmergencyStop),
+        Command::Images(a) => containers::images(a),
+        Command::Compose(a) => containers::compose(a),
+        Command::Router(a) => return skein_deploy::router::main(a),
     };
     match result {
         Ok(code) => code,

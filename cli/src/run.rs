@@ -36,12 +36,48 @@ pub struct RunArgs {
     /// Exit with status 3 if the formation did not converge.
     #[arg(long)]
     pub expect_converged: bool,
+    /// Restart agents (and the router) that exit before the mission ends.
+    #[arg(long)]
+    pub restart_crashed: bool,
+}
+
+#[derive(Args)]
+pub struct UpArgs {
+    /// Scenario file (TOML); flown in real time.
+    pub scenario: PathBuf,
+    /// Run directory (default: runs/up-<unix time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Gains file; default: the scenario's `gains`, else designed now into DIR/gains.json.
+    #[arg(long)]
+    pub gains: Option<PathBuf>,
+    /// Swarm name (key prefix skein/v1/<swarm>/).
+    #[arg(long, default_value = "default")]
+    pub swarm: String,
+    /// Router port on 127.0.0.1 (default: a free one).
+    #[arg(long)]
+    pub port: Option<u16>,
+    /// Restart agents (and the router) that exit before the mission ends.
+    #[arg(long)]
+    pub restart_crashed: bool,
+    /// No progress lines.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ClockArg {
     Lockstep,
     Realtime,
+}
+
+impl ClockArg {
+    pub fn mode(self) -> ClockMode {
+        match self {
+            ClockArg::Lockstep => ClockMode::Lockstep,
+            ClockArg::Realtime => ClockMode::Realtime,
+        }
+    }
 }
 
 pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
@@ -52,12 +88,14 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(2));
         }
     };
-    let clock = a.clock.map(|c| match c {
-        ClockArg::Lockstep => ClockMode::Lockstep,
-        ClockArg::Realtime => ClockMode::Realtime,
-    });
+    let clock = a.clock.map(ClockArg::mode);
     let gains = resolve_gains(&scenario, a.gains, &a.out, a.progress)?;
-    let s = execute(scenario, &gains, &a.out, &a.swarm, a.port, clock, a.progress)?;
+    let mut spec = MissionSpec::new(scenario, gains, a.out.clone(), a.swarm.clone());
+    spec.port = a.port;
+    spec.clock = clock;
+    spec.progress = a.progress;
+    spec.restart_crashed = a.restart_crashed;
+    let s = execute(spec)?;
     print_summary(&s, &a.out);
     Ok(if a.expect_converged && !s.converged {
         ExitCode::from(3)
@@ -66,14 +104,46 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// `skein up SCENARIO`: the mission in real time, reachable by `skein status`, `skein
+/// land` and `skein estop` until it ends or Ctrl-C lands it.
+pub fn up(a: UpArgs) -> anyhow::Result<ExitCode> {
+    let t0 = std::time::Instant::now();
+    let scenario = match Scenario::load(&a.scenario) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("skein up: {e}");
+            return Ok(ExitCode::from(2));
+        }
+    };
+    let dir = a.out.unwrap_or_else(|| timestamped("up"));
+    println!(
+        "skein up: {} agents, real time, run directory {}",
+        scenario.formation.n(),
+        dir.display()
+    );
+    let gains = resolve_gains(&scenario, a.gains, &dir, !a.quiet)?;
+    let mut spec = MissionSpec::new(scenario, gains, dir.clone(), a.swarm);
+    spec.t0 = t0;
+    spec.port = a.port;
+    spec.clock = Some(ClockMode::Realtime);
+    spec.progress = !a.quiet;
+    spec.restart_crashed = a.restart_crashed;
+    spec.announce = true;
+    let s = execute(spec)?;
+    print_summary(&s, &dir);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn timestamped(kind: &str) -> PathBuf {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from(format!("runs/{kind}-{t}"))
+}
+
 pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
-    let dir = out.unwrap_or_else(|| {
-        let t = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs())
-            .unwrap_or(0);
-        PathBuf::from(format!("runs/demo-{t}"))
-    });
+    let dir = out.unwrap_or_else(|| timestamped("demo"));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     // The demo's files ship inside the binary, so `skein demo` works from any directory.
     std::fs::write(
@@ -91,7 +161,9 @@ pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
         dir.display()
     );
     let gains = resolve_gains(&scenario, None, &dir, true)?;
-    let s = execute(scenario, &gains, &dir, "demo", None, None, true)?;
+    let mut spec = MissionSpec::new(scenario, gains, dir.clone(), "demo".into());
+    spec.progress = true;
+    let s = execute(spec)?;
     print_summary(&s, &dir);
     Ok(if s.converged {
         ExitCode::SUCCESS
@@ -135,25 +207,9 @@ pub(crate) fn resolve_gains(
     }
 }
 
-pub(crate) fn execute(
-    scenario: Scenario,
-    gains_path: &Path,
-    out: &Path,
-    swarm: &str,
-    port: Option<u16>,
-    clock: Option<ClockMode>,
-    progress: bool,
-) -> anyhow::Result<Summary> {
+pub(crate) fn execute(spec: MissionSpec) -> anyhow::Result<Summary> {
+    let out = &spec.run_dir;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let spec = MissionSpec {
-        scenario,
-        gains_path: gains_path.to_path_buf(),
-        run_dir: out.to_path_buf(),
-        swarm: swarm.to_owned(),
-        port,
-        clock,
-        progress,
-    };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -161,6 +217,9 @@ pub(crate) fn execute(
     let outcome = rt.block_on(run_mission(spec))?;
     for (id, how) in &outcome.early_exits {
         println!("  warning: agent {id} exited early: {how}");
+    }
+    for (who, k) in &outcome.restarts {
+        println!("  warning: the {who} was restarted {k} time(s)");
     }
     Ok(outcome.summary)
 }
@@ -228,7 +287,7 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
         let mut sc = scenario.clone();
         sc.seed = seed;
         let dir = a.out.join(format!("seed-{seed}"));
-        let s = execute(sc, &gains, &dir, "sweep", None, None, false)?;
+        let s = execute(MissionSpec::new(sc, gains.clone(), dir, "sweep".into()))?;
         println!(
             "{:>5} {:>10} {:>9.3} {:>9} {:>10.3} {:>8}",
             seed,

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 use skein_config::Scenario;
+use skein_deploy::MissionSpec;
 use skein_protocol::Summary;
 
 use crate::run::{execute, resolve_gains};
@@ -136,7 +137,7 @@ fn mission(setup: &Setup, dir: &Path, gains_dir: &Path) -> anyhow::Result<Summar
         let designed = resolve_gains(&scenario, None, dir, false)?;
         std::fs::copy(&designed, &gains)?;
     }
-    execute(scenario, &gains, &dir.join("run"), "study", None, None, false)
+    execute(MissionSpec::new(scenario, gains, dir.join("run"), "study".into()))
 }
 
 #[derive(Args)]

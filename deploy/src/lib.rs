@@ -1,13 +1,28 @@
-//! Launching a swarm: a Zenoh router, the world, and one OS process per agent, supervised
-//! until the mission ends, then torn down with nothing left behind.
+//! Deploying a swarm: a Zenoh router with a default-deny access-control list, the world,
+//! and one OS process per agent, locally (supervised, no orphans) or in containers.
 //!
 //! - [`procs`]: spawning and stopping child processes (log files, no orphans).
-//! - [`mission`]: one local mission end to end.
+//! - [`acl`]: per-process credentials and the router's access-control list.
+//! - [`router`]: the router process (`skein-router`).
+//! - [`swarm`]: a running local swarm, member by member (restart, kill, stop).
+//! - [`mission`]: one local mission end to end (`skein run`, `skein up`, `skein demo`).
+//! - [`runinfo`]: how tools find a running swarm (`swarm.json`, the `current` pointer).
+//! - [`operator`]: `skein status`, `skein land`, `skein estop`.
 //! - [`faults`]: scripted process faults (kill and restart an agent, restart the router,
 //!   operator commands), carried out at the right mission time.
+//! - [`compose`]: a docker-compose directory for a scenario.
+//! - [`images`]: `FROM scratch` container images of the router, world and agent.
 
+pub mod acl;
+pub mod compose;
 pub mod faults;
+pub mod images;
 pub mod mission;
+pub mod operator;
 pub mod procs;
+pub mod router;
+pub mod runinfo;
+pub mod swarm;
 
-pub use mission::{cpu_seconds, run_mission, CpuTimes, MissionOutcome, MissionSpec};
+pub use mission::{cpu_seconds, run_mission, CpuTimes, MissionOutcome, MissionSpec, Startup};
+pub use swarm::{Member, Swarm};

@@ -1,17 +1,23 @@
-//! One local mission: router (embedded in this process), world, N agents, and the sensing
-//! service when the scenario's sensing source is the (fake) Vicon.
+//! One local mission: router (`skein-router`, with a fresh ACL and credentials), world,
+//! the sensing service when the scenario's sensing source is the (fake) Vicon, and N agents
+//! as separate processes, supervised until the world ends the mission; scripted process
+//! faults (`[[faults]]`) are carried out on the way.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context};
+use skein_bus::{zenoh, BusArgs, ENV_PASSWORD, ENV_USER};
 use skein_config::scenario::{ClockMode, SensingSource};
 use skein_config::Scenario;
 use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Phase, Summary, WorldState};
 
+use crate::acl::{Role, Secrets, USERS_FILE};
 use crate::faults::{Action, ProcessFaults};
-use crate::procs::{binary, free_port, Proc};
+use crate::procs::{binary, free_port, ProcSpec};
+use crate::runinfo::{self, RunInfo};
+use crate::swarm::{Member, Swarm, SwarmPlan};
 
 pub struct MissionSpec {
     pub scenario: Scenario,
@@ -24,6 +30,39 @@ pub struct MissionSpec {
     pub clock: Option<ClockMode>,
     /// Print a progress line about once a second.
     pub progress: bool,
+    /// Restart agents (and the router) that exit before the mission ends.
+    pub restart_crashed: bool,
+    /// Record this run as the current swarm (for `skein status/land/estop` without
+    /// arguments) and print how to reach it.
+    pub announce: bool,
+    /// When the user's command started (start-up times are measured from here).
+    pub t0: Instant,
+}
+
+impl MissionSpec {
+    pub fn new(scenario: Scenario, gains_path: PathBuf, run_dir: PathBuf, swarm: String) -> MissionSpec {
+        MissionSpec {
+            scenario,
+            gains_path,
+            run_dir,
+            swarm,
+            port: None,
+            clock: None,
+            progress: false,
+            restart_crashed: false,
+            announce: false,
+            t0: Instant::now(),
+        }
+    }
+}
+
+/// Seconds from [`MissionSpec::t0`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Startup {
+    /// Every agent's liveliness token seen by the launcher.
+    pub agents_alive_s: Option<f64>,
+    /// The world's first state message (it publishes none while waiting for agents).
+    pub mission_start_s: Option<f64>,
 }
 
 pub struct MissionOutcome {
@@ -31,16 +70,22 @@ pub struct MissionOutcome {
     pub endpoint: String,
     /// Agents that exited before the end of the mission, with how.
     pub early_exits: Vec<(u32, String)>,
+    pub startup: Startup,
+    /// Restarts of crashed members (with `restart_crashed`) and scripted restarts.
+    pub restarts: Vec<(String, u32)>,
     /// CPU time (user + system, seconds) used by the processes over the mission, read
-    /// from /proc when the world has finished: all agents together, the world, and this
-    /// launcher (which hosts the router). Zero where /proc is not available.
+    /// from /proc when the world has finished. Zero where /proc is not available.
     pub cpu: CpuTimes,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CpuTimes {
+    /// All agents together.
     pub agents_s: f64,
     pub world_s: f64,
+    /// The router process (`skein-router`).
+    pub router_s: f64,
+    /// This launcher (a client of the router that watches the mission).
     pub launcher_s: f64,
 }
 
@@ -56,41 +101,47 @@ pub fn cpu_seconds(pid: &str) -> Option<f64> {
     Some(ticks / hz)
 }
 
-pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
-    let n = spec.scenario.formation.n();
-    let keys = Keys::new(&spec.swarm)?;
-    std::fs::create_dir_all(&spec.run_dir).with_context(|| format!("creating {}", spec.run_dir.display()))?;
-    let world_bin = binary("skein-world")?;
-    let agent_bin = binary("skein-agent")?;
+/// After this many restarts a member is left down.
+const MAX_RESTARTS: u32 = 10;
 
-    let port = match spec.port {
-        Some(p) => p,
-        None => free_port().context("finding a free port for the router")?,
+/// The processes of a local swarm, with credentials written to `run_dir/secrets/`.
+pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Result<SwarmPlan> {
+    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
+    let creds = |role: Role| {
+        let c = secrets.credentials(role);
+        vec![
+            (ENV_USER.to_owned(), c.user),
+            (ENV_PASSWORD.to_owned(), c.password),
+        ]
     };
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut router = skein_bus::open_router(std::slice::from_ref(&endpoint), None).await?;
-    tracing::info!(%endpoint, "router up");
-
-    // Watch the world's ground truth for progress output and fault timing (the launcher is
-    // an observer; it never sends anything to agents).
-    let latest: Arc<Mutex<Option<WorldState>>> = Arc::default();
-    let (mut state_sub, mut operator) = observe(&router, &keys, &latest).await?;
-
+    let router = ProcSpec {
+        name: "router".into(),
+        program: binary("skein-router")?,
+        args: vec![
+            "--listen".into(),
+            endpoint.into(),
+            "--config".into(),
+            sdir.join(crate::acl::ROUTER_FILE).display().to_string(),
+            "--users".into(),
+            sdir.join(USERS_FILE).display().to_string(),
+        ],
+        envs: vec![],
+    };
     let common = vec![
         "--connect".to_owned(),
-        endpoint.clone(),
+        endpoint.to_owned(),
         "--swarm".to_owned(),
         spec.swarm.clone(),
     ];
+    // The world reads the scenario file itself; pass what the launcher changed in memory.
     let mut world_args = vec![
         "--scenario".to_owned(),
         spec.scenario.path.display().to_string(),
         "--out".to_owned(),
         spec.run_dir.display().to_string(),
+        "--seed".to_owned(),
+        spec.scenario.seed.to_string(),
     ];
-    // The world reads the scenario file itself; pass what the launcher changed in memory.
-    world_args.push("--seed".into());
-    world_args.push(spec.scenario.seed.to_string());
     if let Some(mode) = spec.clock {
         world_args.push("--clock".into());
         world_args.push(match mode {
@@ -99,208 +150,68 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         });
     }
     world_args.extend(common.iter().cloned());
-    let mut world = Proc::spawn("world", &world_bin, &world_args, &[], &spec.run_dir)?;
     // `source = "vicon"`: the world only publishes mocap frames; the sensing service turns
     // them into measurements. It gets the same scenario, seed and clock as the world.
-    let mut sensing = None;
-    if spec.scenario.sensing.source == SensingSource::Vicon {
+    let sensing = if spec.scenario.sensing.source == SensingSource::Vicon {
         let mut args = world_args.clone();
         if let Some(i) = args.iter().position(|a| a == "--out") {
             args.drain(i..i + 2);
         }
-        sensing = Some(Proc::spawn(
-            "sensing",
-            &binary("skein-sensing")?,
-            &args,
-            &[],
-            &spec.run_dir,
-        )?);
-    }
-    let world_pid = world.pid();
-    // The world reports its own CPU time at the end (it is reaped before we could read it).
-
-    let mut agents = Vec::with_capacity(n);
-    let mut agent_args = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut args = vec![
-            "--id".to_owned(),
-            i.to_string(),
-            "--gains".to_owned(),
-            spec.gains_path.display().to_string(),
-            "--max-speed".to_owned(),
-            spec.scenario.vehicle.max_speed.to_string(),
-            "--stale-after-s".to_owned(),
-            spec.scenario.agent.stale_after_s.to_string(),
-        ];
-        if !spec.scenario.agent.vertical_term {
-            args.push("--paper-law".into());
-        }
-        args.extend(avoidance_args(&spec.scenario));
-        args.extend(common.iter().cloned());
-        agents.push(Proc::spawn(
-            &format!("agent-{i}"),
-            &agent_bin,
-            &args,
-            &[],
-            &spec.run_dir,
-        )?);
-        agent_args.push(args);
-    }
-    let mut faults = ProcessFaults::new(&spec.scenario);
-    let mut fault_tick = tokio::time::interval(Duration::from_millis(10));
-    let mut restarts = 0u32;
-    tracing::info!(agents = n, "processes started");
-
-    let mut early_exits: Vec<(u32, String)> = Vec::new();
-    let mut reported = vec![false; n];
-    let mut tick = tokio::time::interval(Duration::from_millis(1000));
-    let mut interrupts = 0;
-    let started = Instant::now();
-    let mut world_cpu = 0.0;
-    let world_status = loop {
-        if let Some(c) = world_pid.and_then(|p| cpu_seconds(&p.to_string())) {
-            world_cpu = c;
-        }
-        tokio::select! {
-            st = world.wait() => break st.context("waiting for the world")?,
-            _ = tokio::signal::ctrl_c() => {
-                interrupts += 1;
-                let action = if interrupts == 1 { OperatorAction::Land } else { OperatorAction::EmergencyStop };
-                eprintln!("skein: {action:?} requested (Ctrl-C again for emergency stop)");
-                let _ = operator.put(encode(&OperatorCmd { seq: interrupts, action })).await;
-            }
-            _ = fault_tick.tick(), if !faults.is_empty() => {
-                let t = latest.lock().unwrap().as_ref().map(|ws| ws.t_ns as f64 * 1e-9);
-                let Some(t) = t else { continue };
-                for action in faults.due(t) {
-                    tracing::warn!(?action, t, "fault");
-                    match action {
-                        Action::Kill(i) => {
-                            let i = i as usize;
-                            reported[i] = true;
-                            agents[i].kill().await;
-                        }
-                        Action::Restart(i) => {
-                            let i = i as usize;
-                            restarts += 1;
-                            agents[i] = Proc::spawn(
-                                &format!("agent-{i}-restart-{restarts}"),
-                                &agent_bin,
-                                &agent_args[i],
-                                &[],
-                                &spec.run_dir,
-                            )?;
-                            reported[i] = false;
-                        }
-                        Action::RestartRouter(down_s) => {
-                            drop(state_sub);
-                            drop(operator);
-                            let _ = router.close().await;
-                            tokio::time::sleep(Duration::from_secs_f64(down_s)).await;
-                            router = open_router_retrying(&endpoint).await?;
-                            (state_sub, operator) = observe(&router, &keys, &latest).await?;
-                            tracing::warn!(%endpoint, "router up again");
-                        }
-                        Action::Operator(action) => {
-                            let seq = 1000 + faults.log.len() as u64;
-                            let _ = operator.put(encode(&OperatorCmd { seq, action })).await;
-                        }
-                    }
-                }
-            }
-            _ = tick.tick() => {
-                for (i, a) in agents.iter_mut().enumerate() {
-                    if !reported[i] {
-                        if let Some(st) = a.try_status() {
-                            reported[i] = true;
-                            let how = format!("{st}; see {}", a.log.display());
-                            eprintln!("skein: agent {i} exited early ({how})");
-                            early_exits.push((i as u32, how));
-                        }
-                    }
-                }
-                if spec.progress {
-                    if let Some(ws) = latest.lock().unwrap().clone() {
-                        print_progress(&ws, started.elapsed());
-                    }
-                }
-            }
-        }
+        Some(ProcSpec {
+            name: "sensing".into(),
+            program: binary("skein-sensing")?,
+            args,
+            envs: creds(Role::Sensing),
+        })
+    } else {
+        None
     };
-
-    let cpu = CpuTimes {
-        agents_s: agents
-            .iter()
-            .filter_map(|a| a.pid().and_then(|p| cpu_seconds(&p.to_string())))
-            .sum(),
-        world_s: world_cpu,
-        launcher_s: cpu_seconds("self").unwrap_or(0.0),
+    let world = ProcSpec {
+        name: "world".into(),
+        program: binary("skein-world")?,
+        args: world_args,
+        envs: creds(Role::World),
     };
-    for a in &mut agents {
-        a.stop(Duration::from_secs(3)).await;
-    }
-    if let Some(p) = &mut sensing {
-        p.stop(Duration::from_secs(3)).await;
-    }
-    let _ = router.close().await;
-    if !world_status.success() {
-        bail!("the world exited with {world_status}:\n{}", world.log_tail(15));
-    }
-    let path = spec.run_dir.join("summary.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut summary: Summary =
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-    if !faults.log.is_empty() {
-        // The world wrote its own faults; add the launcher's, as they happened.
-        summary.faults.extend(faults.log.iter().cloned());
-        let json = serde_json::to_string_pretty(&summary)?;
-        std::fs::write(&path, json + "\n").with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(MissionOutcome {
-        summary,
-        endpoint,
-        early_exits,
-        cpu,
+    let agent_bin = binary("skein-agent")?;
+    let agents = (0..spec.scenario.formation.n() as u32)
+        .map(|i| {
+            let mut args = agent_args(&spec.scenario, i, &spec.gains_path.display().to_string());
+            args.extend(common.iter().cloned());
+            ProcSpec {
+                name: format!("agent-{i}"),
+                program: agent_bin.clone(),
+                args,
+                envs: creds(Role::Agent(i)),
+            }
+        })
+        .collect();
+    Ok(SwarmPlan {
+        run_dir: spec.run_dir.clone(),
+        router,
+        router_addr: endpoint.strip_prefix("tcp/").and_then(|a| a.parse().ok()),
+        world,
+        sensing,
+        agents,
     })
 }
 
-/// The launcher's own subscriptions on its router session: ground truth, and the operator.
-async fn observe(
-    router: &zenoh::Session,
-    keys: &Keys,
-    latest: &Arc<Mutex<Option<WorldState>>>,
-) -> anyhow::Result<(zenoh::pubsub::Subscriber<()>, zenoh::pubsub::Publisher<'static>)> {
-    let sink = latest.clone();
-    let sub = router
-        .declare_subscriber(keys.world_state())
-        .callback(move |s| {
-            if let Ok(ws) = decode::<WorldState>(&s.payload().to_bytes()) {
-                *sink.lock().unwrap() = Some(ws);
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("subscribe to world state: {e}"))?;
-    let operator = router
-        .declare_publisher(keys.operator())
-        .await
-        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
-    Ok((sub, operator))
-}
-
-/// Open the router again on the same endpoint (the port may take a moment to free up).
-async fn open_router_retrying(endpoint: &str) -> anyhow::Result<zenoh::Session> {
-    let mut last = None;
-    for _ in 0..50 {
-        match skein_bus::open_router(&[endpoint.to_owned()], None).await {
-            Ok(r) => return Ok(r),
-            Err(e) => last = Some(e),
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
+/// Agent `i`'s own arguments (no bus options), for local processes and containers alike.
+pub fn agent_args(scenario: &Scenario, i: u32, gains: &str) -> Vec<String> {
+    let mut args = vec![
+        "--id".to_owned(),
+        i.to_string(),
+        "--gains".to_owned(),
+        gains.to_owned(),
+        "--max-speed".to_owned(),
+        scenario.vehicle.max_speed.to_string(),
+        "--stale-after-s".to_owned(),
+        scenario.agent.stale_after_s.to_string(),
+    ];
+    if !scenario.agent.vertical_term {
+        args.push("--paper-law".into());
     }
-    Err(anyhow!(
-        "cannot reopen the router on {endpoint}: {}",
-        last.map(|e| e.to_string()).unwrap_or_default()
-    ))
+    args.extend(avoidance_args(scenario));
+    args
 }
 
 /// The scenario's `[avoidance]` section as `skein-agent` flags (each agent applies it to
@@ -325,6 +236,332 @@ pub fn avoidance_args(scenario: &Scenario) -> Vec<String> {
         args.push("--no-avoidance".to_owned());
     }
     args
+}
+
+/// What the launcher hears on the bus (it is a client with the operator's rights).
+#[derive(Default)]
+struct Heard {
+    state: Option<WorldState>,
+    alive: std::collections::BTreeSet<u32>,
+}
+
+pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
+    let n = spec.scenario.formation.n();
+    let keys = Keys::new(&spec.swarm)?;
+    std::fs::create_dir_all(&spec.run_dir).with_context(|| format!("creating {}", spec.run_dir.display()))?;
+    let port = match spec.port {
+        Some(p) => p,
+        None => free_port().context("finding a free port for the router")?,
+    };
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let secrets = Secrets::generate(n);
+    let sdir = spec.run_dir.join("secrets");
+    secrets.write(&sdir, &keys, &std::path::absolute(sdir.join(USERS_FILE))?)?;
+    let mut swarm = Swarm::start(plan(&spec, &endpoint, &secrets)?).await?;
+    let result = supervise(&spec, &keys, &endpoint, &secrets, &mut swarm).await;
+    swarm.shutdown(Duration::from_secs(3)).await;
+    if spec.announce {
+        runinfo::clear_current(&spec.run_dir);
+    }
+    let Supervised {
+        early_exits,
+        startup,
+        faults_log,
+        cpu,
+    } = result?;
+    let path = spec.run_dir.join("summary.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut summary: Summary =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    if !faults_log.is_empty() {
+        // The world wrote its own faults; add the launcher's, as they happened.
+        summary.faults.extend(faults_log);
+        let json = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(&path, json + "\n").with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(MissionOutcome {
+        cpu,
+        summary,
+        endpoint,
+        early_exits,
+        startup,
+        restarts: swarm.restarts.iter().map(|(m, k)| (m.to_string(), *k)).collect(),
+    })
+}
+
+/// What [`supervise`] found.
+struct Supervised {
+    early_exits: Vec<(u32, String)>,
+    startup: Startup,
+    /// The scripted process faults carried out, as they happened.
+    faults_log: Vec<String>,
+    cpu: CpuTimes,
+}
+
+/// From start-up to the world's exit: watch, report crashes, restart if asked, carry out
+/// scripted faults, relay Ctrl-C as land / emergency stop.
+async fn supervise(
+    spec: &MissionSpec,
+    keys: &Keys,
+    endpoint: &str,
+    secrets: &Secrets,
+    swarm: &mut Swarm,
+) -> anyhow::Result<Supervised> {
+    let n = swarm.agents();
+    let bus = BusArgs {
+        credentials: Some(secrets.credentials(Role::Operator)),
+        ..BusArgs::local(endpoint, &spec.swarm)
+    };
+    // The router may fail to start (port taken): do not wait 30 s to find out.
+    let opened = tokio::select! {
+        s = bus.open() => Some(s),
+        _ = router_died(swarm) => None,
+    };
+    let Some(session) = opened else {
+        bail!(
+            "the router exited at start-up:\n{}",
+            swarm.log_tail(Member::Router, 10)
+        );
+    };
+    let session = session?;
+    let heard: Arc<Mutex<Heard>> = Arc::default();
+    let sink = heard.clone();
+    let _state_sub = session
+        .declare_subscriber(keys.world_state())
+        .callback(move |s| {
+            if let Ok(ws) = decode::<WorldState>(&s.payload().to_bytes()) {
+                sink.lock().unwrap().state = Some(ws);
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("subscribe to world state: {e}"))?;
+    let sink = heard.clone();
+    let akeys = keys.clone();
+    let _alive_sub = session
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .callback(move |s| {
+            if let Some(id) = akeys.agent_id_of(s.key_expr().as_str()) {
+                let mut h = sink.lock().unwrap();
+                if s.kind() == zenoh::sample::SampleKind::Put {
+                    h.alive.insert(id);
+                } else {
+                    h.alive.remove(&id);
+                }
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("subscribe to liveliness: {e}"))?;
+    let operator = session
+        .declare_publisher(keys.operator())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::InteractiveHigh)
+        .await
+        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
+
+    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
+    RunInfo {
+        swarm: spec.swarm.clone(),
+        connect: vec![endpoint.to_owned()],
+        operator_config: sdir.join(format!("{}.json5", Role::Operator.user())),
+        observer_config: sdir.join(format!("{}.json5", Role::Observer.user())),
+        agents: n,
+        kind: "local".into(),
+        launcher_pid: Some(std::process::id()),
+    }
+    .write(&spec.run_dir)?;
+    if spec.announce {
+        runinfo::set_current(&spec.run_dir)?;
+    }
+
+    let mut early_exits: Vec<(u32, String)> = Vec::new();
+    let mut startup = Startup::default();
+    let mut pending: Vec<(Member, Instant)> = Vec::new();
+    // Scripted faults are timed on mission time, which runs fast in lock-step: poll often.
+    let period = if spec.scenario.faults.is_empty() { 100 } else { 10 };
+    let mut tick = tokio::time::interval(Duration::from_millis(period));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_progress = Instant::now();
+    let mut interrupts = 0u64;
+    let mut faults = ProcessFaults::new(&spec.scenario);
+    let mut scripted_restarts = 0u32;
+    let mut world_cpu = 0.0;
+    let mut cpu_others = CpuTimes::default();
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut interrupt = signal(SignalKind::interrupt())?;
+    let mut terminate = signal(SignalKind::terminate())?;
+    loop {
+        let interrupted = tokio::select! {
+            _ = interrupt.recv() => true,
+            _ = terminate.recv() => true,
+            _ = tick.tick() => false,
+        };
+        if interrupted {
+            interrupts += 1;
+            let flying = heard.lock().unwrap().state.is_some();
+            if !flying || interrupts >= 3 {
+                eprintln!("skein: stopping every process");
+                bail!("interrupted before the mission ended");
+            }
+            let action = if interrupts == 1 {
+                OperatorAction::Land
+            } else {
+                OperatorAction::EmergencyStop
+            };
+            eprintln!("skein: {action:?} requested (Ctrl-C again for emergency stop, a third time to kill)");
+            let _ = operator
+                .put(encode(&OperatorCmd {
+                    seq: interrupts,
+                    action,
+                }))
+                .await;
+            continue;
+        }
+        // The world is reaped before its CPU time could be read after the end: poll it.
+        if let Some(c) = swarm.pid(Member::World).and_then(|p| cpu_seconds(&p.to_string())) {
+            world_cpu = c;
+        }
+        if let Some(st) = swarm.world_status() {
+            if !st.success() {
+                bail!(
+                    "the world exited with {st}:\n{}",
+                    swarm.log_tail(Member::World, 15)
+                );
+            }
+            let cpu = CpuTimes {
+                world_s: world_cpu,
+                launcher_s: cpu_seconds("self").unwrap_or(0.0),
+                ..cpu_others
+            };
+            return Ok(Supervised {
+                early_exits,
+                startup,
+                faults_log: faults.log,
+                cpu,
+            });
+        }
+        let cpu_of = |swarm: &Swarm, m: Member| swarm.pid(m).and_then(|p| cpu_seconds(&p.to_string()));
+        cpu_others.agents_s = (0..n as u32)
+            .filter_map(|i| cpu_of(swarm, Member::Agent(i)))
+            .sum::<f64>()
+            .max(cpu_others.agents_s);
+        if let Some(c) = cpu_of(swarm, Member::Router) {
+            cpu_others.router_s = c;
+        }
+        if !faults.is_empty() {
+            let t = heard
+                .lock()
+                .unwrap()
+                .state
+                .as_ref()
+                .map(|ws| ws.t_ns as f64 * 1e-9);
+            if let Some(t) = t {
+                for action in faults.due(t) {
+                    tracing::warn!(?action, t, "fault");
+                    match action {
+                        Action::Kill(i) => swarm.kill(Member::Agent(i)),
+                        Action::Restart(i) => {
+                            scripted_restarts += 1;
+                            swarm.restart_as(
+                                Member::Agent(i),
+                                &format!("agent-{i}-restart-{scripted_restarts}"),
+                            )?;
+                        }
+                        Action::RestartRouter(down_s) => {
+                            swarm.stop(Member::Router, Duration::from_secs(1)).await;
+                            tokio::time::sleep(Duration::from_secs_f64(down_s)).await;
+                            swarm.restart(Member::Router).await?;
+                            tracing::warn!(%endpoint, "router up again");
+                        }
+                        Action::Operator(action) => {
+                            let seq = 1000 + faults.log.len() as u64;
+                            let _ = operator.put(encode(&OperatorCmd { seq, action })).await;
+                        }
+                    }
+                }
+            }
+        }
+        for exit in swarm.exited() {
+            let how = format!("{}; see {}", exit.status, exit.log.display());
+            match exit.who {
+                Member::World => {}
+                _ if exit.intended => {}
+                Member::Sensing => {
+                    eprintln!("skein: the sensing service exited ({how})");
+                }
+                Member::Agent(i) => {
+                    eprintln!("skein: agent {i} exited early ({how})");
+                    early_exits.push((i, how));
+                }
+                Member::Router => {
+                    eprintln!("skein: the router exited ({how})");
+                    if !spec.restart_crashed {
+                        bail!("the router exited during the mission (use --restart-crashed to restart it)");
+                    }
+                }
+            }
+            let restarts = swarm.restarts.get(&exit.who).copied().unwrap_or(0);
+            if spec.restart_crashed && !exit.intended && exit.who != Member::World {
+                if restarts < MAX_RESTARTS {
+                    // Back off: a member that crashes at once should not spin.
+                    let delay = Duration::from_millis(250 << restarts.min(4));
+                    pending.push((exit.who, Instant::now() + delay));
+                } else {
+                    eprintln!("skein: {} crashed {restarts} times; leaving it down", exit.who);
+                }
+            }
+        }
+        let now = Instant::now();
+        for (who, _) in pending.iter().filter(|(_, at)| *at <= now) {
+            swarm.restart(*who).await?;
+            eprintln!(
+                "skein: restarted the {who} (restart {})",
+                swarm.restarts.get(who).copied().unwrap_or(0)
+            );
+        }
+        pending.retain(|(_, at)| *at > now);
+
+        let h = heard.lock().unwrap();
+        if startup.agents_alive_s.is_none() && h.alive.len() >= n {
+            startup.agents_alive_s = Some(spec.t0.elapsed().as_secs_f64());
+        }
+        if startup.mission_start_s.is_none() && h.state.is_some() {
+            let t = spec.t0.elapsed().as_secs_f64();
+            startup.mission_start_s = Some(t);
+            startup.agents_alive_s.get_or_insert(t);
+            if spec.announce || spec.progress {
+                println!(
+                    "  swarm up: {n} agents alive after {:.2} s, mission started after {t:.2} s",
+                    startup.agents_alive_s.unwrap_or(t)
+                );
+            }
+            if spec.announce {
+                announce(&spec.run_dir, endpoint);
+            }
+        }
+        if spec.progress && last_progress.elapsed() >= Duration::from_secs(1) {
+            last_progress = Instant::now();
+            if let Some(ws) = &h.state {
+                print_progress(ws, spec.t0.elapsed());
+            }
+        }
+    }
+}
+
+/// Resolves when the router has exited (polls; the router is not ours to await here).
+async fn router_died(swarm: &mut Swarm) {
+    loop {
+        if !swarm.running(Member::Router) {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+fn announce(run_dir: &Path, endpoint: &str) {
+    println!("  router {endpoint}; run directory {}", run_dir.display());
+    println!("  from another terminal: `skein status`, `skein land`, `skein estop`; Ctrl-C here lands");
 }
 
 fn print_progress(ws: &WorldState, wall: Duration) {

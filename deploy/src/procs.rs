@@ -2,7 +2,6 @@
 //! launcher (Linux parent-death signal, so a `kill -9` of the launcher leaves no orphans),
 //! and is stopped politely (SIGTERM) before it is killed.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
 use std::time::Duration;
@@ -39,6 +38,28 @@ pub fn binary(name: &str) -> anyhow::Result<PathBuf> {
     }
 }
 
+/// What a process is started with, kept so it can be started again the same way.
+#[derive(Clone, Debug)]
+pub struct ProcSpec {
+    pub name: String,
+    pub program: PathBuf,
+    pub args: Vec<String>,
+    /// Extra environment (credentials travel here, never in `args`).
+    pub envs: Vec<(String, String)>,
+}
+
+impl ProcSpec {
+    /// Start it, with a fresh log `<log_dir>/<name>.log`.
+    pub fn spawn(&self, log_dir: &Path) -> anyhow::Result<Proc> {
+        Proc::start(self, log_dir, false)
+    }
+
+    /// Start it again, appending to the same log.
+    pub fn respawn(&self, log_dir: &Path) -> anyhow::Result<Proc> {
+        Proc::start(self, log_dir, true)
+    }
+}
+
 impl Proc {
     pub fn spawn(
         name: &str,
@@ -47,8 +68,25 @@ impl Proc {
         envs: &[(String, String)],
         log_dir: &Path,
     ) -> anyhow::Result<Proc> {
+        let spec = ProcSpec {
+            name: name.to_owned(),
+            program: program.to_owned(),
+            args: args.to_vec(),
+            envs: envs.to_vec(),
+        };
+        Proc::start(&spec, log_dir, false)
+    }
+
+    fn start(spec: &ProcSpec, log_dir: &Path, append: bool) -> anyhow::Result<Proc> {
+        let (name, program, args, envs) = (&spec.name, &spec.program, &spec.args, &spec.envs);
         let log = log_dir.join(format!("{name}.log"));
-        let out = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let out = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(&log)
+            .with_context(|| format!("creating {}", log.display()))?;
         let err = out.try_clone()?;
         let mut cmd = Command::new(program);
         cmd.args(args)
@@ -77,6 +115,19 @@ impl Proc {
             log,
             child,
         })
+    }
+
+    /// Send a signal (e.g. `libc::SIGKILL`, `libc::SIGSTOP`) if the process still runs.
+    pub fn signal(&mut self, sig: i32) {
+        if self.try_status().is_some() {
+            return;
+        }
+        if let Some(pid) = self.child.id() {
+            // SAFETY: plain kill(2) on our own, not yet reaped, child's pid.
+            unsafe {
+                libc::kill(pid as i32, sig);
+            }
+        }
     }
 
     pub fn pid(&self) -> Option<u32> {

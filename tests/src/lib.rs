@@ -39,6 +39,8 @@ pub fn build_binaries() {
                 "skein-agent",
                 "-p",
                 "skein-sim",
+                "-p",
+                "skein-deploy",
             ])
             .status()
             .expect("run cargo build");
@@ -128,4 +130,30 @@ pub const PYRAMID: [[f64; 3]; 5] = [
 pub fn read_json(p: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("read {}: {e}", p.display()));
     serde_json::from_str(&text).unwrap()
+}
+
+/// A child process killed (SIGKILL) and reaped when the guard drops, so a failing test
+/// leaves nothing running.
+pub struct KillOnDrop(pub std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Start `program ARGS` with `envs`, stdout and stderr to `log`.
+pub fn spawn_logged(program: &Path, args: &[String], envs: &[(String, String)], log: &Path) -> KillOnDrop {
+    let out = std::fs::File::create(log).unwrap_or_else(|e| panic!("create {}: {e}", log.display()));
+    let err = out.try_clone().unwrap();
+    let child = Command::new(program)
+        .args(args)
+        .envs(envs.iter().map(|(k, v)| (k.as_str(), v.as_str())))
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn {}: {e}", program.display()));
+    KillOnDrop(child)
 }

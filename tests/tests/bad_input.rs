@@ -21,7 +21,7 @@ fn world_drops_and_counts_bad_commands_and_flies_on() {
     let scenario = pyramid_scenario(&dir, |t| t, "");
     let rt = runtime();
     let m = Mission::start(&scenario, &dir.join("out"), "badcmd", &[]);
-    let rec = Recorder::new(&rt, &m.endpoint, "badcmd");
+    let _rec = Recorder::new(&rt, &m, "badcmd");
     let keys = Keys::new("badcmd").unwrap();
     let good = CmdVel {
         agent: 1,
@@ -33,26 +33,33 @@ fn world_drops_and_counts_bad_commands_and_flies_on() {
     let v = encode(&good);
     let mut other_version = v.clone();
     other_version[0] = 9;
-    let payloads: Vec<(String, Vec<u8>)> = vec![
-        (keys.cmd_vel(1), b"\xff\xfe\xfd garbage".to_vec()),
-        (keys.cmd_vel(1), v[..v.len() / 2].to_vec()),
-        (keys.cmd_vel(1), vec![2u8; 100_000]),
-        (keys.cmd_vel(1), other_version),
+    // (login, key, payload): each sent with the login the router lets publish on that key
+    // (agent 9 does not exist: its key is refused by the router's ACL, never seen).
+    let payloads: Vec<(&str, String, Vec<u8>)> = vec![
+        ("agent-1", keys.cmd_vel(1), b"\xff\xfe\xfd garbage".to_vec()),
+        ("agent-1", keys.cmd_vel(1), v[..v.len() / 2].to_vec()),
+        ("agent-1", keys.cmd_vel(1), vec![2u8; 100_000]),
+        ("agent-1", keys.cmd_vel(1), other_version),
         (
+            "agent-1",
             keys.cmd_vel(1),
             encode(&CmdVel {
                 vel: [f64::INFINITY, 0.0, 0.0],
                 ..good
             }),
         ),
-        (keys.cmd_vel(2), encode(&good)),
-        (keys.cmd_vel(9), encode(&CmdVel { agent: 9, ..good })),
-        (keys.operator(), b"land now please".to_vec()),
+        ("agent-2", keys.cmd_vel(2), encode(&good)),
+        ("agent-1", keys.cmd_vel(9), encode(&CmdVel { agent: 9, ..good })),
+        ("operator", keys.operator(), b"land now please".to_vec()),
     ];
+    let mut sessions = std::collections::BTreeMap::new();
     // Send as soon as the world listens on each key (a lock-step mission is over in a
     // couple of seconds), so every payload arrives while it runs.
-    for (key, bytes) in payloads {
-        let p = rec.session.declare_publisher(key).wait().unwrap();
+    for (user, key, bytes) in payloads {
+        let session = sessions
+            .entry(user)
+            .or_insert_with(|| session_as(&rt, &m, "badcmd", user));
+        let p = session.declare_publisher(key).wait().unwrap();
         assert!(
             wait_until(Duration::from_secs(60), || p
                 .matching_status()
@@ -78,7 +85,7 @@ fn world_drops_and_counts_bad_commands_and_flies_on() {
             &d["wrong_agent"],
             &d["operator"]
         ),
-        (&3.into(), &1.into(), &1.into(), &2.into(), &1.into()),
+        (&3.into(), &1.into(), &1.into(), &1.into(), &1.into()),
         "{s:#}"
     );
 }

@@ -30,7 +30,7 @@ fn killed_agent_hovers_is_avoided_and_rejoins() {
     );
     let rt = runtime();
     let m = Mission::start(&scenario, &dir.join("out"), "kill", &[]);
-    let rec = Recorder::new(&rt, &m.endpoint, "kill");
+    let rec = Recorder::new(&rt, &m, "kill");
     let s = m.finish(LIMIT);
     assert_converged_safely(&s);
     let faults: Vec<String> = serde_json::from_value(s["faults"].clone()).unwrap();
@@ -110,7 +110,7 @@ fn sensing_stall_stops_every_vehicle_then_flight_resumes() {
     );
     let rt = runtime();
     let m = Mission::start(&scenario, &dir.join("out"), "stall", &[]);
-    let rec = Recorder::new(&rt, &m.endpoint, "stall");
+    let rec = Recorder::new(&rt, &m, "stall");
     let s = m.finish(LIMIT);
     assert_converged_safely(&s);
     // Within the 0.2 s staleness limit (plus the agent's 0.1 s watchdog period and a
@@ -229,7 +229,7 @@ fn emergency_stop_wins_over_agent_commands() {
     let rt = runtime();
     // Real time, so that every command that arrives is applied (latest wins).
     let m = Mission::start(&scenario, &dir.join("out"), "estop", &["--clock", "realtime"]);
-    let rec = Recorder::new(&rt, &m.endpoint, "estop");
+    let rec = Recorder::new(&rt, &m, "estop");
     assert!(
         wait_until(Duration::from_secs(60), || rec
             .states
@@ -240,7 +240,10 @@ fn emergency_stop_wins_over_agent_commands() {
         "never reached formation"
     );
     let keys = Keys::new("estop").unwrap();
-    rec.session
+    // The operator's login sends the stop; agent 0's login keeps commanding its vehicle.
+    let operator = session_as(&rt, &m, "estop", "operator");
+    let agent0 = session_as(&rt, &m, "estop", "agent-0");
+    operator
         .put(
             keys.operator(),
             encode(&OperatorCmd {
@@ -260,7 +263,7 @@ fn emergency_stop_wins_over_agent_commands() {
             vel: [0.5, 0.0, 0.0],
             flags: 0,
         };
-        rec.session.put(keys.cmd_vel(0), encode(&c)).wait().unwrap();
+        agent0.put(keys.cmd_vel(0), encode(&c)).wait().unwrap();
         std::thread::sleep(Duration::from_millis(20));
     }
     let s = m.finish(LIMIT);

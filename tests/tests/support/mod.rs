@@ -93,10 +93,25 @@ pub struct Recorder {
     _sub: zenoh::pubsub::Subscriber<()>,
 }
 
+/// A client session on the mission's router with one of its logins (`user` is `observer`,
+/// `operator`, `agent-<i>`, ...): the launcher writes `OUT/secrets/<user>.json5` at start-up,
+/// and its router refuses sessions without valid credentials.
+pub fn session_as(rt: &tokio::runtime::Runtime, m: &Mission, swarm: &str, user: &str) -> zenoh::Session {
+    let cfg = m.out.join("secrets").join(format!("{user}.json5"));
+    assert!(
+        wait_until(Duration::from_secs(60), || zenoh::Config::from_file(&cfg).is_ok()),
+        "the launcher never wrote {}",
+        cfg.display()
+    );
+    let mut bus = skein_bus::BusArgs::local(&m.endpoint, swarm);
+    bus.zenoh_config = Some(cfg);
+    rt.block_on(bus.open()).expect("connect to the mission's router")
+}
+
 impl Recorder {
-    pub fn new(rt: &tokio::runtime::Runtime, endpoint: &str, swarm: &str) -> Recorder {
-        let bus = skein_bus::BusArgs::local(endpoint, swarm);
-        let session = rt.block_on(bus.open()).expect("connect to the mission's router");
+    /// Records with the observer's login (it may read everything, send nothing).
+    pub fn new(rt: &tokio::runtime::Runtime, m: &Mission, swarm: &str) -> Recorder {
+        let session = session_as(rt, m, swarm, "observer");
         let keys = skein_protocol::Keys::new(swarm).unwrap();
         let states: Arc<Mutex<Vec<WorldState>>> = Arc::default();
         let sink = states.clone();

@@ -1,0 +1,437 @@
+//! Who may say what on a swarm's bus: per-process credentials and the router's
+//! default-deny access-control list (Zenoh 1.10 `access_control` + `transport/auth/usrpwd`).
+//!
+//! Every process is a client of the router, so the router sees every message and its ACL
+//! is the one place that enforces this table (peers would bypass it). `P` is
+//! `skein/v1/<swarm>`; "in" is what the router accepts *from* the process (ingress),
+//! "out" what it forwards *to* it (egress). Anything not listed is dropped.
+//!
+//! | user | publish (in) | subscribe (in) | liveliness | receives (out) |
+//! |---|---|---|---|---|
+//! | `agent-<i>` | `P/agent/<i>/cmd_vel`, `P/agent/<i>/status` | `P/agent/<i>/sensing` | token `P/alive/agent/<i>` | `P/agent/<i>/sensing` |
+//! | `world` | `P/agent/*/sensing`, `P/world/**`, `P/mocap/**` | `P/agent/*/cmd_vel`, `P/operator`, `P/sensing/**` | watch `P/alive/**`, token `P/alive/world` | commands, operator, sensing ticks and status |
+//! | `sensing` | `P/agent/*/sensing`, `P/sensing/**` | `P/mocap/**`, `P/world/**` | watch `P/alive/**`, token `P/alive/sensing` | mocap, world |
+//! | `operator` (launcher, `skein status/land/estop`) | `P/operator` | `P/world/**`, `P/agent/*/status` | watch `P/alive/**` | world, status |
+//! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**` | everything |
+//!
+//! Everyone may *receive* subscriber declarations under `P/**`: that is how a publisher
+//! learns that someone listens (matching), and it reveals key names only, never data.
+//!
+//! Allow rules only, under default deny: a deny rule would not stop a wildcard put
+//! (`P/agent/*/cmd_vel` is not *included in* a rule for `P/agent/4/cmd_vel`), as the
+//! project's Zenoh notes (§2.2) found. Infrastructure keys not under `world/`, `mocap/` or
+//! `sensing/` need a line here.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::Path;
+
+use anyhow::Context;
+use rand::RngCore;
+use serde_json::{json, Value};
+use skein_bus::Credentials;
+use skein_protocol::Keys;
+
+/// A process's identity on the bus (its Zenoh user name).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Role {
+    Agent(u32),
+    World,
+    Sensing,
+    Operator,
+    Observer,
+}
+
+impl Role {
+    /// Infrastructure roles, each one user.
+    pub const INFRA: [Role; 4] = [Role::World, Role::Sensing, Role::Operator, Role::Observer];
+
+    pub fn user(&self) -> String {
+        match self {
+            Role::Agent(i) => format!("agent-{i}"),
+            Role::World => "world".into(),
+            Role::Sensing => "sensing".into(),
+            Role::Operator => "operator".into(),
+            Role::Observer => "observer".into(),
+        }
+    }
+}
+
+impl fmt::Display for Role {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.user())
+    }
+}
+
+/// One password per role for a swarm of `n` agents.
+#[derive(Clone)]
+pub struct Secrets {
+    n: usize,
+    passwords: BTreeMap<Role, String>,
+}
+
+impl fmt::Debug for Secrets {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "Secrets {{ {} users, passwords redacted }}",
+            self.passwords.len()
+        )
+    }
+}
+
+/// File names inside a secrets directory.
+pub const USERS_FILE: &str = "users.txt";
+pub const ROUTER_FILE: &str = "router.json5";
+
+impl Secrets {
+    /// Fresh random passwords (128 bits each, from the OS).
+    pub fn generate(n: usize) -> Secrets {
+        let mut rng = rand::rngs::OsRng;
+        let mut passwords = BTreeMap::new();
+        let roles = (0..n as u32).map(Role::Agent).chain(Role::INFRA);
+        for role in roles {
+            let mut b = [0u8; 16];
+            rng.fill_bytes(&mut b);
+            passwords.insert(role, b.iter().map(|x| format!("{x:02x}")).collect());
+        }
+        Secrets { n, passwords }
+    }
+
+    pub fn agents(&self) -> usize {
+        self.n
+    }
+
+    pub fn credentials(&self, role: Role) -> Credentials {
+        Credentials {
+            user: role.user(),
+            password: self.passwords[&role].clone(),
+        }
+    }
+
+    /// The router's `user:password` dictionary (`transport/auth/usrpwd/dictionary_file`).
+    pub fn dictionary(&self) -> String {
+        self.passwords
+            .iter()
+            .map(|(r, p)| format!("{}:{p}\n", r.user()))
+            .collect()
+    }
+
+    /// Write the secrets directory: `users.txt` (the router's dictionary), `router.json5`
+    /// (the ACL) and one client config `<user>.json5` per role, all readable by the
+    /// owner only. `users_path` is where the router will find `users.txt` (a path inside a
+    /// container for compose).
+    pub fn write(&self, dir: &Path, keys: &Keys, users_path: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        restrict(dir, 0o700)?;
+        write_private(&dir.join(USERS_FILE), &self.dictionary())?;
+        let router = router_config(keys, self.n, users_path);
+        write_private(&dir.join(ROUTER_FILE), &pretty(&router))?;
+        for role in self.passwords.keys() {
+            let cfg = client_config(&self.credentials(*role));
+            write_private(&dir.join(format!("{}.json5", role.user())), &pretty(&cfg))?;
+        }
+        Ok(())
+    }
+}
+
+fn pretty(v: &Value) -> String {
+    serde_json::to_string_pretty(v).expect("json serialises") + "\n"
+}
+
+fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let _ = std::fs::remove_file(path);
+    let mut opts = std::fs::OpenOptions::new();
+    opts.write(true).create_new(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut opts, 0o600);
+    let mut f = opts
+        .open(path)
+        .with_context(|| format!("creating {}", path.display()))?;
+    f.write_all(text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+fn restrict(path: &Path, mode: u32) -> anyhow::Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode))
+            .with_context(|| format!("setting permissions of {}", path.display()))?;
+    }
+    let _ = mode;
+    Ok(())
+}
+
+/// A client's zenoh config holding only its credentials (for `--zenoh-config` /
+/// `SKEIN_ZENOH_CONFIG`: a mounted file in a container, or `skein status --run DIR`).
+pub fn client_config(c: &Credentials) -> Value {
+    json!({ "transport": { "auth": { "usrpwd": { "user": c.user, "password": c.password } } } })
+}
+
+/// The router's config: the usrpwd dictionary at `users_path` and the default-deny ACL.
+pub fn router_config(keys: &Keys, n: usize, users_path: &Path) -> Value {
+    json!({
+        "transport": { "auth": { "usrpwd": { "dictionary_file": users_path.display().to_string() } } },
+        "access_control": access_control(keys, n),
+    })
+}
+
+/// One rule: `flow` is "ingress" or "egress".
+fn rule(id: &str, flow: &str, messages: &[&str], key_exprs: Vec<String>) -> Value {
+    json!({
+        "id": id,
+        "permission": "allow",
+        "flows": [flow],
+        "messages": messages,
+        "key_exprs": key_exprs,
+    })
+}
+
+const LIVELINESS_WATCH: [&str; 2] = ["declare_liveliness_subscriber", "liveliness_query"];
+
+/// The `access_control` block for a swarm of `n` agents (see the table at the top).
+pub fn access_control(keys: &Keys, n: usize) -> Value {
+    let p = keys.prefix();
+    let k = |s: &str| format!("{p}/{s}");
+    let mut rules = Vec::new();
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    let mut grant = |role: Role, role_rules: Vec<Value>| {
+        let subject = format!("user-{}", role.user());
+        subjects.push(json!({ "id": subject, "usernames": [role.user()] }));
+        let ids: Vec<Value> = role_rules.iter().map(|r| r["id"].clone()).collect();
+        rules.extend(role_rules);
+        policies.push(json!({ "rules": ids, "subjects": [subject] }));
+    };
+
+    for i in 0..n as u32 {
+        let a = format!("agent-{i}");
+        grant(
+            Role::Agent(i),
+            vec![
+                rule(
+                    &format!("{a}-publish"),
+                    "ingress",
+                    &["put"],
+                    vec![keys.cmd_vel(i), keys.status(i)],
+                ),
+                rule(
+                    &format!("{a}-subscribe"),
+                    "ingress",
+                    &["declare_subscriber"],
+                    vec![keys.sensing(i)],
+                ),
+                rule(
+                    &format!("{a}-alive"),
+                    "ingress",
+                    &["liveliness_token"],
+                    vec![keys.alive(i)],
+                ),
+                rule(&format!("{a}-receive"), "egress", &["put"], vec![keys.sensing(i)]),
+            ],
+        );
+    }
+    grant(
+        Role::World,
+        vec![
+            rule(
+                "world-publish",
+                "ingress",
+                &["put", "delete"],
+                vec![k("agent/*/sensing"), k("world/**"), k("mocap/**")],
+            ),
+            rule(
+                "world-subscribe",
+                "ingress",
+                &["declare_subscriber"],
+                vec![keys.cmd_vel_all(), keys.operator(), k("sensing/**")],
+            ),
+            rule("world-watch", "ingress", &LIVELINESS_WATCH, vec![k("alive/**")]),
+            rule(
+                "world-alive",
+                "ingress",
+                &["liveliness_token"],
+                vec![k("alive/world")],
+            ),
+            rule(
+                "world-receive",
+                "egress",
+                &["put"],
+                vec![keys.cmd_vel_all(), keys.operator(), k("sensing/**")],
+            ),
+            rule("world-seen", "egress", &["liveliness_token"], vec![k("alive/**")]),
+        ],
+    );
+    grant(
+        Role::Sensing,
+        vec![
+            rule(
+                "sensing-publish",
+                "ingress",
+                &["put", "delete"],
+                vec![k("agent/*/sensing"), k("sensing/**")],
+            ),
+            rule(
+                "sensing-subscribe",
+                "ingress",
+                &["declare_subscriber"],
+                vec![k("mocap/**"), k("world/**")],
+            ),
+            rule("sensing-watch", "ingress", &LIVELINESS_WATCH, vec![k("alive/**")]),
+            rule(
+                "sensing-alive",
+                "ingress",
+                &["liveliness_token"],
+                vec![k("alive/sensing")],
+            ),
+            rule(
+                "sensing-receive",
+                "egress",
+                &["put"],
+                vec![k("mocap/**"), k("world/**")],
+            ),
+            rule(
+                "sensing-seen",
+                "egress",
+                &["liveliness_token"],
+                vec![k("alive/**")],
+            ),
+        ],
+    );
+    grant(
+        Role::Operator,
+        vec![
+            rule("operator-publish", "ingress", &["put"], vec![keys.operator()]),
+            rule(
+                "operator-subscribe",
+                "ingress",
+                &["declare_subscriber"],
+                vec![k("world/**"), keys.status_all()],
+            ),
+            rule(
+                "operator-watch",
+                "ingress",
+                &LIVELINESS_WATCH,
+                vec![k("alive/**")],
+            ),
+            rule(
+                "operator-receive",
+                "egress",
+                &["put"],
+                vec![k("world/**"), keys.status_all()],
+            ),
+            rule(
+                "operator-seen",
+                "egress",
+                &["liveliness_token"],
+                vec![k("alive/**")],
+            ),
+        ],
+    );
+    grant(
+        Role::Observer,
+        vec![
+            rule(
+                "observer-subscribe",
+                "ingress",
+                &["declare_subscriber"],
+                vec![k("**")],
+            ),
+            rule(
+                "observer-watch",
+                "ingress",
+                &LIVELINESS_WATCH,
+                vec![k("alive/**")],
+            ),
+            rule("observer-receive", "egress", &["put"], vec![k("**")]),
+            rule(
+                "observer-seen",
+                "egress",
+                &["liveliness_token"],
+                vec![k("alive/**")],
+            ),
+        ],
+    );
+    // Matching: a publisher learns that a subscriber exists.
+    rules.push(rule(
+        "everyone-matching",
+        "egress",
+        &["declare_subscriber", "declare_queryable"],
+        vec![k("**")],
+    ));
+    subjects.push(json!({ "id": "everyone" }));
+    policies.push(json!({ "rules": ["everyone-matching"], "subjects": ["everyone"] }));
+
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn passwords_are_distinct_and_never_printed() {
+        let s = Secrets::generate(3);
+        let a = s.credentials(Role::Agent(0));
+        let b = s.credentials(Role::Agent(1));
+        assert_ne!(a.password, b.password);
+        assert_eq!(a.password.len(), 32);
+        assert!(!format!("{s:?} {a:?}").contains(&a.password));
+        assert_eq!(s.dictionary().lines().count(), 3 + Role::INFRA.len());
+        assert!(s.dictionary().contains(&format!("agent-1:{}\n", b.password)));
+    }
+
+    #[test]
+    fn agent_rules_name_only_its_own_keys() {
+        let keys = Keys::new("t").unwrap();
+        let acl = access_control(&keys, 5);
+        assert_eq!(acl["default_permission"], "deny");
+        let rules = acl["rules"].as_array().unwrap();
+        let of = |id: &str| {
+            rules
+                .iter()
+                .find(|r| r["id"] == id)
+                .unwrap_or_else(|| panic!("rule {id}"))["key_exprs"]
+                .clone()
+        };
+        assert_eq!(
+            of("agent-3-publish"),
+            json!(["skein/v1/t/agent/3/cmd_vel", "skein/v1/t/agent/3/status"])
+        );
+        assert_eq!(of("agent-3-subscribe"), json!(["skein/v1/t/agent/3/sensing"]));
+        assert_eq!(of("agent-3-receive"), json!(["skein/v1/t/agent/3/sensing"]));
+        // Every rule allows; nothing relies on a deny rule.
+        assert!(rules.iter().all(|r| r["permission"] == "allow"));
+        // Every policy refers to rules and subjects that exist.
+        let subjects: Vec<&Value> = acl["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| &s["id"])
+            .collect();
+        for p in acl["policies"].as_array().unwrap() {
+            for r in p["rules"].as_array().unwrap() {
+                assert!(rules.iter().any(|x| &x["id"] == r), "{r}");
+            }
+            for s in p["subjects"].as_array().unwrap() {
+                assert!(subjects.contains(&s), "{s}");
+            }
+        }
+    }
+
+    #[test]
+    fn router_config_is_a_valid_zenoh_config() {
+        let keys = Keys::new("t").unwrap();
+        let cfg = router_config(&keys, 4, Path::new("/run/skein/users.txt"));
+        let text = serde_json::to_string(&cfg).unwrap();
+        skein_bus::zenoh::Config::from_json5(&text).expect("zenoh accepts the generated config");
+    }
+}

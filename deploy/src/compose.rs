@@ -1,0 +1,218 @@
+//! `skein compose SCENARIO --out DIR`: a directory that runs the mission in containers.
+//!
+//! ```text
+//! DIR/docker-compose.yml   router, world, agent-0 .. agent-N-1 (one service each)
+//! DIR/mission/             scenario.toml, formation.toml, gains.json (designed on the host)
+//! DIR/secrets/             router.json5 (ACL), users.txt, <user>.json5 (one login each)
+//! DIR/out/                 the world writes summary.json here
+//! DIR/swarm.json           how `skein status/land/estop --run DIR` reach the router
+//! ```
+//!
+//! The file avoids everything Debian's docker-compose 1.29 rejects (top-level `name:`,
+//! `include:`), so it works with compose v1 and v2. Each service mounts only its own
+//! login (`SKEIN_ZENOH_CONFIG`), never another's; credentials are not in the compose
+//! file, the command line or the image.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, Context};
+use skein_config::scenario::ClockMode;
+use skein_config::Scenario;
+use skein_protocol::Keys;
+
+use crate::acl::{Role, Secrets, ROUTER_FILE, USERS_FILE};
+use crate::runinfo::RunInfo;
+
+/// Port the router listens on inside its container.
+pub const ROUTER_PORT: u16 = 7447;
+pub const COMPOSE_FILE: &str = "docker-compose.yml";
+
+pub struct ComposeSpec {
+    pub scenario: Scenario,
+    pub gains_path: PathBuf,
+    pub out_dir: PathBuf,
+    pub swarm: String,
+    /// The router's port on the host.
+    pub host_port: u16,
+    /// Host address the router's port is published on: 127.0.0.1 (this host only) or
+    /// 0.0.0.0 (agents on other hosts may connect).
+    pub publish_addr: String,
+    /// Image tag (`skein images --tag`).
+    pub tag: String,
+    /// Overrides the scenario's clock.
+    pub clock: Option<ClockMode>,
+    /// `uid:gid` the containers run as (owner of DIR/out and of the secrets).
+    pub user: String,
+}
+
+/// The `uid:gid` of this process.
+pub fn current_user() -> String {
+    // SAFETY: getuid/getgid never fail.
+    unsafe { format!("{}:{}", libc::getuid(), libc::getgid()) }
+}
+
+/// Write the compose directory; returns the compose file's path.
+pub fn write(spec: &ComposeSpec) -> anyhow::Result<PathBuf> {
+    let n = spec.scenario.formation.n();
+    let keys = Keys::new(&spec.swarm)?;
+    let dir = &spec.out_dir;
+    let mission = dir.join("mission");
+    for d in [dir.clone(), mission.clone(), dir.join("out")] {
+        std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    // The mission files, self-contained: the scenario points at the copied formation.
+    std::fs::copy(&spec.scenario.formation_path, mission.join("formation.toml"))
+        .with_context(|| format!("copying {}", spec.scenario.formation_path.display()))?;
+    let gains = mission.join("gains.json");
+    if !same_file(&spec.gains_path, &gains) {
+        std::fs::copy(&spec.gains_path, &gains)
+            .with_context(|| format!("copying {}", spec.gains_path.display()))?;
+    }
+    let text = std::fs::read_to_string(&spec.scenario.path)
+        .with_context(|| format!("reading {}", spec.scenario.path.display()))?;
+    let mut table: toml::Table =
+        toml::from_str(&text).with_context(|| format!("parsing {}", spec.scenario.path.display()))?;
+    table.insert("formation".into(), "formation.toml".into());
+    table.remove("gains");
+    if let Some(mode) = spec.clock {
+        let clock = table
+            .entry("clock")
+            .or_insert_with(|| toml::Value::Table(Default::default()));
+        let clock = clock
+            .as_table_mut()
+            .ok_or_else(|| anyhow!("{}: [clock] is not a table", spec.scenario.path.display()))?;
+        let m = match mode {
+            ClockMode::Lockstep => "lockstep",
+            ClockMode::Realtime => "realtime",
+        };
+        clock.insert("mode".into(), m.into());
+    }
+    let header = format!(
+        "# Copied by `skein compose` from {}; paths point into this directory.\n",
+        spec.scenario.path.display()
+    );
+    std::fs::write(mission.join("scenario.toml"), header + &toml::to_string(&table)?)?;
+    // Fail now, not inside a container, if the rewritten scenario does not load.
+    Scenario::load(&mission.join("scenario.toml")).map_err(|e| anyhow!("{e}"))?;
+
+    let secrets = Secrets::generate(n);
+    secrets.write(&dir.join("secrets"), &keys, Path::new("/run/skein/users.txt"))?;
+
+    let file = dir.join(COMPOSE_FILE);
+    std::fs::write(&file, compose_yaml(spec, n)).with_context(|| format!("writing {}", file.display()))?;
+    RunInfo {
+        swarm: spec.swarm.clone(),
+        connect: vec![format!("tcp/127.0.0.1:{}", spec.host_port)],
+        operator_config: PathBuf::from(format!("secrets/{}.json5", Role::Operator.user())),
+        observer_config: PathBuf::from(format!("secrets/{}.json5", Role::Observer.user())),
+        agents: n,
+        kind: "compose".into(),
+        launcher_pid: None,
+    }
+    .write(dir)?;
+    Ok(file)
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
+}
+
+/// A YAML string (JSON string syntax is valid YAML and needs no thought about escaping).
+fn q(s: &str) -> String {
+    serde_json::to_string(s).expect("strings serialise")
+}
+
+fn list(items: &[String]) -> String {
+    format!("[{}]", items.iter().map(|s| q(s)).collect::<Vec<_>>().join(", "))
+}
+
+fn compose_yaml(spec: &ComposeSpec, n: usize) -> String {
+    let bus = |mut args: Vec<String>| {
+        args.extend(["--swarm".into(), spec.swarm.clone()]);
+        args
+    };
+    let mut y = String::new();
+    let _ = writeln!(
+        y,
+        "# Written by `skein compose` for {} ({n} agents, swarm {:?}).\n\
+         # Images: `skein images --tag {tag}`. Run: `docker-compose up --exit-code-from world`\n\
+         # (stops everything when the mission ends), or `up -d` and `skein status --run .`.\n\
+         # Every process is a client of `router`, whose default-deny ACL gives each service only\n\
+         # its own keys; each service mounts only its own login from secrets/.\n\
+         # Other hosts: same file and images, another endpoint, e.g.\n\
+         #   SKEIN_ROUTER=tcp/10.0.0.5:{port} docker-compose up --no-deps agent-3 agent-4\n\
+         # Works with docker-compose 1.29 (no top-level `name:`) and compose v2.",
+        spec.scenario.path.display(),
+        spec.swarm,
+        tag = spec.tag,
+        port = spec.host_port,
+    );
+    let _ = writeln!(
+        y,
+        "x-client: &client\n  user: {user}\n  environment:\n    SKEIN_ZENOH_CONFIG: \"/run/skein/zenoh.json5\"\n    \
+         SKEIN_CONNECT: \"${{SKEIN_ROUTER:-tcp/router:{ROUTER_PORT}}}\"\n    RUST_LOG: \"info,zenoh=warn\"\n  depends_on: [router]\n  stop_grace_period: 5s\n",
+        user = q(&spec.user)
+    );
+    let _ = writeln!(y, "services:");
+    let router_cmd = vec![
+        "--listen".to_owned(),
+        format!("tcp/0.0.0.0:{ROUTER_PORT}"),
+        "--config".into(),
+        format!("/run/skein/{ROUTER_FILE}"),
+        "--users".into(),
+        format!("/run/skein/{USERS_FILE}"),
+    ];
+    let _ = writeln!(
+        y,
+        "  router:\n    image: {img}\n    command: {cmd}\n    user: {user}\n    environment:\n      \
+         RUST_LOG: \"info,zenoh=warn\"\n    volumes:\n      - \"./secrets/{ROUTER_FILE}:/run/skein/{ROUTER_FILE}:ro\"\n      \
+         - \"./secrets/{USERS_FILE}:/run/skein/{USERS_FILE}:ro\"\n    ports:\n      - {port}\n    \
+         restart: on-failure\n    stop_grace_period: 5s\n",
+        img = q(&format!("skein-router:{}", spec.tag)),
+        cmd = list(&router_cmd),
+        user = q(&spec.user),
+        port = q(&format!("{}:{}:{ROUTER_PORT}", spec.publish_addr, spec.host_port)),
+    );
+    let world_cmd = bus(vec![
+        "--scenario".into(),
+        "/skein/mission/scenario.toml".into(),
+        "--out".into(),
+        "/skein/out".into(),
+    ]);
+    let _ = writeln!(
+        y,
+        "  world:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
+         - \"./secrets/{w}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission:/skein/mission:ro\"\n      \
+         - \"./out:/skein/out\"\n",
+        img = q(&format!("skein-world:{}", spec.tag)),
+        cmd = list(&world_cmd),
+        w = Role::World.user(),
+    );
+    if spec.scenario.sensing.source == skein_config::scenario::SensingSource::Vicon {
+        // The sensing service: the world's arguments without its output directory.
+        let cmd = bus(vec!["--scenario".into(), "/skein/mission/scenario.toml".into()]);
+        let _ = writeln!(
+            y,
+            "  sensing:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
+             - \"./secrets/{u}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission:/skein/mission:ro\"\n    \
+             restart: on-failure\n",
+            img = q(&format!("skein-sensing:{}", spec.tag)),
+            cmd = list(&cmd),
+            u = Role::Sensing.user(),
+        );
+    }
+    for i in 0..n as u32 {
+        let cmd = bus(crate::mission::agent_args(&spec.scenario, i, "/skein/gains.json"));
+        let _ = writeln!(
+            y,
+            "  agent-{i}:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
+             - \"./secrets/{u}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission/gains.json:/skein/gains.json:ro\"\n    \
+             restart: on-failure\n",
+            img = q(&format!("skein-agent:{}", spec.tag)),
+            cmd = list(&cmd),
+            u = Role::Agent(i).user(),
+        );
+    }
+    y
+}
