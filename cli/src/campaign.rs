@@ -18,7 +18,7 @@ use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use skein_config::{Formation, Scenario};
-use skein_deploy::{run_mission, MissionSpec};
+use skein_deploy::{run_mission, MissionSpec, ObserverOptions};
 use skein_designer::{design, DesignOptions};
 use skein_protocol::Summary;
 
@@ -235,6 +235,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
             port: None,
             clock: None,
             progress: false,
+            // Hundreds of missions: no recorder next to them (CPU and disk).
+            observer: ObserverOptions::off(),
         };
         let s = match rt.block_on(run_mission(spec)) {
             Ok(o) => o.summary,

@@ -4,6 +4,7 @@
 
 mod campaign;
 mod design;
+mod plot;
 mod run;
 mod study;
 
@@ -45,6 +46,8 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Draw a run's PNG plots again from its recording (RUN_DIR/recording.mcap).
+    Plot(plot::PlotArgs),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Demo { out } => run::demo(out),
         Command::Robustness(a) => study::robustness(a),
         Command::BenchSim(a) => study::bench(a),
+        Command::Plot(a) => plot::main(a),
     };
     match result {
         Ok(code) => code,

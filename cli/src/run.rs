@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::scenario::ClockMode;
 use skein_config::Scenario;
-use skein_deploy::{run_mission, MissionSpec};
+use skein_deploy::{run_mission, MissionSpec, ObserverOptions};
 use skein_designer::DesignOptions;
 use skein_protocol::Summary;
 
@@ -36,6 +36,15 @@ pub struct RunArgs {
     /// Exit with status 3 if the formation did not converge.
     #[arg(long)]
     pub expect_converged: bool,
+    /// Serve the live 3D view to Foxglove (WebSocket on 127.0.0.1, see --live-port).
+    #[arg(long)]
+    pub live: bool,
+    /// Port of the live view (a free one is used if it is taken).
+    #[arg(long, default_value_t = skein_deploy::observer::LIVE_PORT)]
+    pub live_port: u16,
+    /// Do not start the observer: no recording.mcap, no plots (for overhead measurements).
+    #[arg(long, conflicts_with = "live")]
+    pub no_record: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -57,7 +66,13 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
         ClockArg::Realtime => ClockMode::Realtime,
     });
     let gains = resolve_gains(&scenario, a.gains, &a.out, a.progress)?;
-    let s = execute(scenario, &gains, &a.out, &a.swarm, a.port, clock, a.progress)?;
+    let observer = ObserverOptions {
+        record: !a.no_record,
+        live: a.live.then(|| ("127.0.0.1".to_owned(), a.live_port)),
+    };
+    let s = execute(
+        scenario, &gains, &a.out, &a.swarm, a.port, clock, a.progress, observer,
+    )?;
     print_summary(&s, &a.out);
     Ok(if a.expect_converged && !s.converged {
         ExitCode::from(3)
@@ -91,7 +106,16 @@ pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
         dir.display()
     );
     let gains = resolve_gains(&scenario, None, &dir, true)?;
-    let s = execute(scenario, &gains, &dir, "demo", None, None, true)?;
+    let s = execute(
+        scenario,
+        &gains,
+        &dir,
+        "demo",
+        None,
+        None,
+        true,
+        ObserverOptions::live_local(),
+    )?;
     print_summary(&s, &dir);
     Ok(if s.converged {
         ExitCode::SUCCESS
@@ -135,6 +159,7 @@ pub(crate) fn resolve_gains(
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn execute(
     scenario: Scenario,
     gains_path: &Path,
@@ -143,6 +168,7 @@ pub(crate) fn execute(
     port: Option<u16>,
     clock: Option<ClockMode>,
     progress: bool,
+    observer: ObserverOptions,
 ) -> anyhow::Result<Summary> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let spec = MissionSpec {
@@ -153,6 +179,7 @@ pub(crate) fn execute(
         port,
         clock,
         progress,
+        observer,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -188,6 +215,14 @@ fn print_summary(s: &Summary, out: &Path) {
         );
     }
     println!("  summary: {}", out.join("summary.json").display());
+    let rec = out.join(skein_observer::RECORDING);
+    if rec.is_file() {
+        println!(
+            "  recording: {} (open it in Foxglove); plots: {}/",
+            rec.display(),
+            out.join(skein_observer::plots::PLOTS_DIR).display()
+        );
+    }
 }
 
 #[derive(Args)]
@@ -228,7 +263,16 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
         let mut sc = scenario.clone();
         sc.seed = seed;
         let dir = a.out.join(format!("seed-{seed}"));
-        let s = execute(sc, &gains, &dir, "sweep", None, None, false)?;
+        let s = execute(
+            sc,
+            &gains,
+            &dir,
+            "sweep",
+            None,
+            None,
+            false,
+            ObserverOptions::default(),
+        )?;
         println!(
             "{:>5} {:>10} {:>9.3} {:>9} {:>10.3} {:>8}",
             seed,

@@ -13,6 +13,7 @@ use skein_config::Scenario;
 use skein_protocol::Summary;
 
 use crate::run::{execute, resolve_gains};
+use skein_deploy::ObserverOptions;
 
 /// One mission's set-up, as scenario-file text.
 #[derive(Clone)]
@@ -136,7 +137,17 @@ fn mission(setup: &Setup, dir: &Path, gains_dir: &Path) -> anyhow::Result<Summar
         let designed = resolve_gains(&scenario, None, dir, false)?;
         std::fs::copy(&designed, &gains)?;
     }
-    execute(scenario, &gains, &dir.join("run"), "study", None, None, false)
+    // Many short missions, and a benchmark among them: no recorder next to them.
+    execute(
+        scenario,
+        &gains,
+        &dir.join("run"),
+        "study",
+        None,
+        None,
+        false,
+        ObserverOptions::off(),
+    )
 }
 
 #[derive(Args)]

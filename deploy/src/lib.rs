@@ -5,9 +5,14 @@
 //! - [`mission`]: one local mission end to end.
 //! - [`faults`]: scripted process faults (kill and restart an agent, restart the router,
 //!   operator commands), carried out at the right mission time.
+//! - [`observer`]: the recorder and live view next to a mission.
+//! - [`progress`]: progress bar or lines while a mission runs.
 
 pub mod faults;
 pub mod mission;
+pub mod observer;
 pub mod procs;
+pub mod progress;
 
 pub use mission::{run_mission, MissionOutcome, MissionSpec};
+pub use observer::ObserverOptions;

@@ -8,10 +8,12 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context};
 use skein_config::scenario::{ClockMode, SensingSource};
 use skein_config::Scenario;
-use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Phase, Summary, WorldState};
+use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Summary, WorldState};
 
 use crate::faults::{Action, ProcessFaults};
+use crate::observer::ObserverOptions;
 use crate::procs::{binary, free_port, Proc};
+use crate::progress::MissionProgress;
 
 pub struct MissionSpec {
     pub scenario: Scenario,
@@ -24,6 +26,8 @@ pub struct MissionSpec {
     pub clock: Option<ClockMode>,
     /// Print a progress line about once a second.
     pub progress: bool,
+    /// Recording (MCAP, plots) and live view; see [`crate::observer`].
+    pub observer: ObserverOptions,
 }
 
 pub struct MissionOutcome {
@@ -52,6 +56,16 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     // an observer; it never sends anything to agents).
     let latest: Arc<Mutex<Option<WorldState>>> = Arc::default();
     let (mut state_sub, mut operator) = observe(&router, &keys, &latest).await?;
+
+    let observer = crate::observer::start(
+        &spec.observer,
+        &router,
+        &spec.swarm,
+        &endpoint,
+        &spec.scenario.path,
+        &spec.run_dir,
+    )
+    .await?;
 
     let common = vec![
         "--connect".to_owned(),
@@ -128,7 +142,8 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
 
     let mut early_exits: Vec<(u32, String)> = Vec::new();
     let mut reported = vec![false; n];
-    let mut tick = tokio::time::interval(Duration::from_millis(1000));
+    let mut tick = tokio::time::interval(Duration::from_millis(250));
+    let mut progress = MissionProgress::new(&spec.scenario, spec.progress);
     let mut interrupts = 0;
     let started = Instant::now();
     let world_status = loop {
@@ -190,20 +205,22 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
                         }
                     }
                 }
-                if spec.progress {
-                    if let Some(ws) = latest.lock().unwrap().clone() {
-                        print_progress(&ws, started.elapsed());
-                    }
+                if let Some(ws) = latest.lock().unwrap().clone() {
+                    progress.update(&ws, started.elapsed());
                 }
             }
         }
     };
 
+    progress.finish();
     for a in &mut agents {
         a.stop(Duration::from_secs(3)).await;
     }
     if let Some(p) = &mut sensing {
         p.stop(Duration::from_secs(3)).await;
+    }
+    if let Some(o) = observer {
+        o.finish(world_status.success()).await;
     }
     let _ = router.close().await;
     if !world_status.success() {
@@ -287,32 +304,4 @@ pub fn avoidance_args(scenario: &Scenario) -> Vec<String> {
         args.push("--no-avoidance".to_owned());
     }
     args
-}
-
-fn print_progress(ws: &WorldState, wall: Duration) {
-    let phase = match ws.phase {
-        Phase::Waiting => "waiting",
-        Phase::TakeOff => "take-off",
-        Phase::Formation => "formation",
-        Phase::Landing => "landing",
-        Phase::Done => "done",
-    };
-    let mut min_sep = f64::INFINITY;
-    for (i, a) in ws.vehicles.iter().enumerate() {
-        for b in &ws.vehicles[i + 1..] {
-            let d = ((a.pos[0] - b.pos[0]).powi(2)
-                + (a.pos[1] - b.pos[1]).powi(2)
-                + (a.pos[2] - b.pos[2]).powi(2))
-            .sqrt();
-            min_sep = min_sep.min(d);
-        }
-    }
-    println!(
-        "  t={:6.1}s (wall {:5.1}s)  {:<9}  formation error {:7.3}%  min separation {:.2} m",
-        ws.t_ns as f64 * 1e-9,
-        wall.as_secs_f64(),
-        phase,
-        ws.formation_error * 100.0,
-        min_sep
-    );
 }

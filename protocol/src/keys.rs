@@ -6,6 +6,7 @@
 //! | `skein/v1/<swarm>/agent/<id>/cmd_vel` | agent `id` only | world (vehicle `id`) | [`CmdVel`](crate::CmdVel) |
 //! | `skein/v1/<swarm>/agent/<id>/status` | agent `id` | tools | [`AgentStatus`](crate::AgentStatus) |
 //! | `skein/v1/<swarm>/alive/agent/<id>` | liveliness token of agent `id` | world, launcher | – |
+//! | `skein/v1/<swarm>/alive/observer` | liveliness token of the observer (recorder, live view) | launcher | – |
 //! | `skein/v1/<swarm>/operator` | `skein` (operator) | world | [`OperatorCmd`](crate::OperatorCmd) |
 //! | `skein/v1/<swarm>/world/state` | world | observers, tests | [`WorldState`](crate::WorldState) |
 //! | `skein/v1/<swarm>/world/summary` | world (end of mission) | launcher | [`Summary`](crate::Summary) JSON |
@@ -84,6 +85,15 @@ impl Keys {
     }
     pub fn alive_all(&self) -> String {
         format!("{}/alive/agent/*", self.prefix)
+    }
+    /// The observer's liveliness token: declared once its subscriptions are in place, so a
+    /// launcher can start the world only when the recording will see step 0.
+    pub fn observer_alive(&self) -> String {
+        format!("{}/alive/observer", self.prefix)
+    }
+    /// Everything of this swarm (for a recorder that keeps every payload).
+    pub fn all(&self) -> String {
+        format!("{}/**", self.prefix)
     }
     pub fn operator(&self) -> String {
         format!("{}/operator", self.prefix)

@@ -39,6 +39,8 @@ pub fn build_binaries() {
                 "skein-agent",
                 "-p",
                 "skein-sim",
+                "-p",
+                "skein-observer",
             ])
             .status()
             .expect("run cargo build");

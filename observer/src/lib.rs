@@ -1,0 +1,34 @@
+//! The observer: a Zenoh client that only listens. It never publishes a sample (its one
+//! declaration besides subscriptions is a liveliness token saying it is ready), so it can
+//! watch a simulated swarm or real vehicles without being able to move them.
+//!
+//! - [`tap`]: subscriptions that never block the bus (bounded queue, drop and count).
+//! - [`record`]: what is heard, as Foxglove channels (raw per key, decoded JSON, 3D scene)
+//!   feeding the MCAP recording and the live WebSocket view.
+//! - [`scene`]: the 3D view in Foxglove's well-known schemas.
+//! - [`fit`]: the desired formation's best-fit placement (the ghost) and separations.
+//! - [`readback`]: reading a recording back; [`plots`]: the PNG plots drawn from it.
+//! - [`schemas`]: JSON Schemas of the decoded channels.
+
+pub mod fit;
+pub mod plots;
+pub mod readback;
+pub mod record;
+pub mod scene;
+pub mod schemas;
+pub mod tap;
+
+pub use readback::{Recording, RECORDING};
+pub use record::{MissionInfo, Recorder};
+
+/// Draw the plots of the run in `dir` from its recording; returns the files written.
+pub fn plot_run(dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    let rec = Recording::read(&dir.join(RECORDING))?;
+    if let Some(e) = &rec.truncated {
+        tracing::warn!(
+            "{}: recording ends early ({e}); plotting what it holds",
+            dir.display()
+        );
+    }
+    plots::render(&rec, dir)
+}

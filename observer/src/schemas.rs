@@ -1,0 +1,179 @@
+//! JSON Schemas of the decoded (JSON) channels, so Foxglove's Raw Messages and Plot panels
+//! know the fields. Each describes exactly what `serde_json` writes for the protocol type
+//! (the tests below check that field for field).
+
+pub const VEC3: &str = r#"{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3}"#;
+
+/// (schema name, JSON Schema text) for a decoded channel kind.
+pub fn schema(kind: Kind) -> (&'static str, String) {
+    match kind {
+        Kind::WorldState => (
+            "skein.WorldState",
+            format!(
+                r#"{{"type":"object","title":"Ground truth published by the world every step","properties":{{
+"step":{{"type":"integer"}},"t_ns":{{"type":"integer","description":"mission time, ns"}},
+"phase":{{"type":"string","enum":["Waiting","TakeOff","Formation","Landing","Done"]}},
+"formation_error":{{"type":"number"}},
+"vehicles":{{"type":"array","items":{{"type":"object","properties":{{
+"id":{{"type":"integer"}},"pos":{VEC3},"vel":{VEC3},"yaw":{{"type":"number"}},
+"flags":{{"type":"integer","description":"1 no command, 2 landed, 4 e-stop"}},
+"cmd_flags":{{"type":"integer","description":"1 stale, 2 avoiding, 4 blocked"}}}}}}}}}}}}"#
+            ),
+        ),
+        Kind::Sensing => (
+            "skein.Sensing",
+            format!(
+                r#"{{"type":"object","title":"Relative positions of an agent's neighbours, in its own frame","properties":{{
+"agent":{{"type":"integer"}},"seq":{{"type":"integer"}},"stamp_ns":{{"type":"integer"}},
+"neighbors":{{"type":"array","items":{{"type":"object","properties":{{"id":{{"type":"integer"}},"rel":{VEC3}}}}}}}}}}}"#
+            ),
+        ),
+        Kind::CmdVel => (
+            "skein.CmdVel",
+            format!(
+                r#"{{"type":"object","title":"Velocity command, in the agent's own frame","properties":{{
+"agent":{{"type":"integer"}},"seq":{{"type":"integer"}},"stamp_ns":{{"type":"integer"}},"vel":{VEC3},
+"flags":{{"type":"integer","description":"1 stale, 2 avoiding, 4 blocked"}}}}}}"#
+            ),
+        ),
+        Kind::Status => (
+            "skein.AgentStatus",
+            r#"{"type":"object","title":"An agent's health counters","properties":{
+"agent":{"type":"integer"},"answered":{"type":"integer"},"dropped_malformed":{"type":"integer"},
+"dropped_version":{"type":"integer"},"dropped_invalid":{"type":"integer"},"dropped_old":{"type":"integer"},
+"repeats":{"type":"integer"},"stale_commands":{"type":"integer"}}}"#
+                .to_owned(),
+        ),
+        Kind::Operator => (
+            "skein.OperatorCmd",
+            r#"{"type":"object","title":"Operator command to the whole swarm","properties":{
+"seq":{"type":"integer"},"action":{"type":"string","enum":["Land","EmergencyStop"]}}}"#
+                .to_owned(),
+        ),
+        Kind::Summary => (
+            "skein.Summary",
+            r#"{"type":"object","title":"End-of-mission summary (summary.json)"}"#.to_owned(),
+        ),
+        Kind::Mission => (
+            "skein.Mission",
+            format!(
+                r#"{{"type":"object","title":"What the observer was told about the mission","properties":{{
+"swarm":{{"type":"string"}},"scenario":{{"type":["string","null"]}},"formation":{{"type":["string","null"]}},
+"points":{{"type":"array","items":{VEC3}}},"edges":{{"type":"array","items":{{"type":"array","items":{{"type":"integer"}}}}}},
+"vehicle_radius_m":{{"type":"number"}},"collision_threshold_m":{{"type":"number"}},
+"converged_threshold":{{"type":"number"}}}}}}"#
+            ),
+        ),
+        Kind::Alive => (
+            "skein.Alive",
+            r#"{"type":"object","title":"A liveliness token appeared or went away","properties":{
+"key":{"type":"string"},"alive":{"type":"boolean"}}}"#
+                .to_owned(),
+        ),
+    }
+}
+
+/// The decoded channel kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kind {
+    WorldState,
+    Sensing,
+    CmdVel,
+    Status,
+    Operator,
+    Summary,
+    Mission,
+    Alive,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::Value;
+    use skein_protocol::*;
+
+    /// Every field serde writes is declared, and every declared field is written.
+    fn same_fields(schema: &Value, value: &Value, path: &str) {
+        match (schema.get("properties"), value) {
+            (Some(Value::Object(props)), Value::Object(obj)) => {
+                let mut a: Vec<&String> = props.keys().collect();
+                let mut b: Vec<&String> = obj.keys().collect();
+                a.sort();
+                b.sort();
+                assert_eq!(a, b, "fields of {path}");
+                for (k, v) in obj {
+                    same_fields(&props[k], v, &format!("{path}.{k}"));
+                }
+            }
+            (_, Value::Array(items)) => {
+                if let Some(item_schema) = schema.get("items") {
+                    for v in items {
+                        same_fields(item_schema, v, &format!("{path}[]"));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn check<T: serde::Serialize>(kind: Kind, msg: &T) {
+        let (_, text) = schema(kind);
+        let s: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{kind:?}: {e}\n{text}"));
+        same_fields(&s, &serde_json::to_value(msg).unwrap(), &format!("{kind:?}"));
+    }
+
+    #[test]
+    fn schemas_match_what_serde_writes() {
+        check(
+            Kind::WorldState,
+            &WorldState {
+                step: 1,
+                t_ns: 2,
+                phase: Phase::Formation,
+                formation_error: 0.1,
+                vehicles: vec![VehicleState {
+                    id: 0,
+                    pos: [0.0; 3],
+                    vel: [0.0; 3],
+                    yaw: 0.0,
+                    flags: 0,
+                    cmd_flags: 0,
+                }],
+            },
+        );
+        check(
+            Kind::Sensing,
+            &Sensing {
+                agent: 0,
+                seq: 1,
+                stamp_ns: 2,
+                neighbors: vec![Measurement { id: 1, rel: [0.0; 3] }],
+            },
+        );
+        check(
+            Kind::CmdVel,
+            &CmdVel {
+                agent: 0,
+                seq: 1,
+                stamp_ns: 2,
+                vel: [0.0; 3],
+                flags: 0,
+            },
+        );
+        check(Kind::Status, &AgentStatus::default());
+        check(
+            Kind::Operator,
+            &OperatorCmd {
+                seq: 1,
+                action: OperatorAction::Land,
+            },
+        );
+        check(Kind::Mission, &crate::record::MissionInfo::example());
+        check(
+            Kind::Alive,
+            &serde_json::json!({"key": "skein/v1/x/alive/agent/0", "alive": true}),
+        );
+        let (_, text) = schema(Kind::Summary);
+        serde_json::from_str::<Value>(&text).unwrap();
+    }
+}
