@@ -9,6 +9,8 @@
 //! | `/world/state` | JSON | ground truth: poses, flags, phase, formation error |
 //! | `/agent/<i>/sensing`, `/agent/<i>/cmd_vel`, `/agent/<i>/status` | JSON | measurements, commands, counters |
 //! | `/operator`, `/world/summary`, `/alive` | JSON | operator commands, end of mission, liveliness |
+//! | `/mocap/frame`, `/sensing/status` | JSON | motion-capture frames, the sensing service's counters (`source = "vicon"`) |
+//! | `/world/tick`, `/sensing/tick` | JSON | lock-step hand-off between the world and the sensing service |
 //! | `/mission` | JSON | formation, graph and radii the observer was given (first message) |
 //! | `/events` | `foxglove.Log` | phases, operator commands, agents appearing and lost |
 //! | `/scene/vehicles`, `/scene/sensing_graph`, `/scene/commands`, `/scene/ghost` | `foxglove.SceneUpdate` | the 3D view |
@@ -22,7 +24,10 @@ use foxglove::messages::{log, FrameTransforms, Log, PosesInFrame, SceneUpdate};
 use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
 use serde::Serialize;
 use skein_config::Scenario;
-use skein_protocol::{decode, AgentStatus, CmdVel, Keys, OperatorCmd, Phase, Sensing, WorldState};
+use skein_protocol::{
+    decode, AgentStatus, CmdVel, Keys, MocapFrame, OperatorCmd, Phase, Sensing, SensingStatus, SensingTick,
+    SimTick, WorldState,
+};
 
 use crate::scene::{phase_name, timestamp, SceneState};
 use crate::schemas::{schema, Kind};
@@ -107,7 +112,11 @@ pub enum Route {
     Sensing(u32),
     CmdVel(u32),
     Status(u32),
-    /// Recorded raw only (e.g. motion-capture frames, keys of newer tools).
+    MocapFrame,
+    SensingStatus,
+    SimTick,
+    SensingTick,
+    /// Recorded raw only (keys of newer tools).
     Other,
 }
 
@@ -119,6 +128,10 @@ pub fn route(keys: &Keys, key: &str) -> Route {
         "world/state" => return Route::WorldState,
         "world/summary" => return Route::Summary,
         "operator" => return Route::Operator,
+        "mocap/frame" => return Route::MocapFrame,
+        "sensing/status" => return Route::SensingStatus,
+        "world/tick" => return Route::SimTick,
+        "sensing/tick" => return Route::SensingTick,
         _ => {}
     }
     let parts: Vec<&str> = rest.split('/').collect();
@@ -344,6 +357,14 @@ impl Recorder {
                 }
                 Err(_) => false,
             },
+            Route::MocapFrame => self.json_of::<MocapFrame>("/mocap/frame", Kind::MocapFrame, payload, at),
+            Route::SensingStatus => {
+                self.json_of::<SensingStatus>("/sensing/status", Kind::SensingStatus, payload, at)
+            }
+            Route::SimTick => self.json_of::<SimTick>("/world/tick", Kind::SimTick, payload, at),
+            Route::SensingTick => {
+                self.json_of::<SensingTick>("/sensing/tick", Kind::SensingTick, payload, at)
+            }
             Route::Other => {
                 self.stats.raw_only += 1;
                 true
@@ -353,6 +374,23 @@ impl Recorder {
             self.stats.decode_errors += 1;
         }
         false
+    }
+
+    /// Decode a protocol message and log it as JSON on `topic`; false if it did not decode.
+    fn json_of<T: serde::de::DeserializeOwned + skein_protocol::Validate + Serialize>(
+        &mut self,
+        topic: &str,
+        kind: Kind,
+        payload: &[u8],
+        at: u64,
+    ) -> bool {
+        match decode::<T>(payload) {
+            Ok(m) => {
+                self.log_json(topic, kind, &m, at);
+                true
+            }
+            Err(_) => false,
+        }
     }
 
     fn on_world(&mut self, ws: &WorldState, at: u64) {
@@ -404,7 +442,11 @@ mod tests {
         assert_eq!(route(&k, "skein/v1/demo/agent/0/status"), Route::Status(0));
         assert_eq!(route(&k, "skein/v1/demo/agent/03/status"), Route::Other);
         assert_eq!(route(&k, "skein/v1/demo/agent/3/sensing/x"), Route::Other);
-        assert_eq!(route(&k, "skein/v1/demo/mocap/frame"), Route::Other);
+        assert_eq!(route(&k, "skein/v1/demo/mocap/frame"), Route::MocapFrame);
+        assert_eq!(route(&k, "skein/v1/demo/sensing/status"), Route::SensingStatus);
+        assert_eq!(route(&k, "skein/v1/demo/world/tick"), Route::SimTick);
+        assert_eq!(route(&k, "skein/v1/demo/sensing/tick"), Route::SensingTick);
+        assert_eq!(route(&k, "skein/v1/demo/mocap/other"), Route::Other);
         assert_eq!(route(&k, "skein/v1/other/world/state"), Route::Other);
     }
 }

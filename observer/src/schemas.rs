@@ -41,7 +41,8 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
             r#"{"type":"object","title":"An agent's health counters","properties":{
 "agent":{"type":"integer"},"answered":{"type":"integer"},"dropped_malformed":{"type":"integer"},
 "dropped_version":{"type":"integer"},"dropped_invalid":{"type":"integer"},"dropped_old":{"type":"integer"},
-"repeats":{"type":"integer"},"stale_commands":{"type":"integer"}}}"#
+"repeats":{"type":"integer"},"stale_commands":{"type":"integer"},"avoiding":{"type":"integer"},
+"blocked":{"type":"integer"},"blocked_for_s":{"type":"number"},"gridlocked":{"type":"boolean"}}}"#
                 .to_owned(),
         ),
         Kind::Operator => (
@@ -64,6 +65,32 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
 "converged_threshold":{{"type":"number"}}}}}}"#
             ),
         ),
+        Kind::MocapFrame => (
+            "skein.MocapFrame",
+            format!(
+                r#"{{"type":"object","title":"One motion-capture frame (world frame, z up, metres)","properties":{{
+"frame_number":{{"type":"integer"}},"timestamp_us":{{"type":"integer"}},"latency_us":{{"type":"integer"}},
+"bodies":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},
+"position":{VEC3},"quaternion":{{"type":"array","items":{{"type":"number"}},"minItems":4,"maxItems":4,"description":"x, y, z, w"}},
+"occluded":{{"type":"boolean"}}}}}}}}}}}}"#
+            ),
+        ),
+        Kind::SensingStatus => ("skein.SensingStatus", sensing_status()),
+        Kind::SimTick => (
+            "skein.SimTick",
+            r#"{"type":"object","title":"Lock-step: the world asks the sensing service for a step's measurements","properties":{
+"step":{"type":"integer"},"t_ns":{"type":"integer"},"frames_total":{"type":"integer"},
+"resend":{"type":"array","items":{"type":"integer"}}}}"#
+                .to_owned(),
+        ),
+        Kind::SensingTick => (
+            "skein.SensingTick",
+            format!(
+                r#"{{"type":"object","title":"Lock-step: the sensing service has measured a step","properties":{{
+"step":{{"type":"integer"}},"measured":{{"type":"array","items":{{"type":"integer"}}}},"status":{}}}}}"#,
+                sensing_status()
+            ),
+        ),
         Kind::Alive => (
             "skein.Alive",
             r#"{"type":"object","title":"A liveliness token appeared or went away","properties":{
@@ -71,6 +98,31 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
                 .to_owned(),
         ),
     }
+}
+
+fn sensing_status() -> String {
+    let fields = [
+        "frames",
+        "frames_missed",
+        "restarts",
+        "frames_malformed",
+        "occluded",
+        "outliers",
+        "unknown_bodies",
+        "stale_neighbors",
+        "stale_agents",
+        "out_of_range",
+        "dropped_out",
+        "measurements",
+    ];
+    let props: Vec<String> = fields
+        .iter()
+        .map(|f| format!(r#""{f}":{{"type":"integer"}}"#))
+        .collect();
+    format!(
+        r#"{{"type":"object","title":"The sensing service's counters","properties":{{{}}}}}"#,
+        props.join(",")
+    )
 }
 
 /// The decoded channel kinds.
@@ -84,6 +136,10 @@ pub enum Kind {
     Summary,
     Mission,
     Alive,
+    MocapFrame,
+    SensingStatus,
+    SimTick,
+    SensingTick,
 }
 
 #[cfg(test)]
@@ -172,6 +228,38 @@ mod tests {
         check(
             Kind::Alive,
             &serde_json::json!({"key": "skein/v1/x/alive/agent/0", "alive": true}),
+        );
+        check(
+            Kind::MocapFrame,
+            &MocapFrame {
+                frame_number: 1,
+                timestamp_us: 2,
+                latency_us: 3,
+                bodies: vec![MocapBody {
+                    name: "cf0".into(),
+                    position: [0.0; 3],
+                    quaternion: [0.0, 0.0, 0.0, 1.0],
+                    occluded: false,
+                }],
+            },
+        );
+        check(Kind::SensingStatus, &SensingStatus::default());
+        check(
+            Kind::SimTick,
+            &SimTick {
+                step: 1,
+                t_ns: 2,
+                frames_total: 3,
+                resend: vec![0],
+            },
+        );
+        check(
+            Kind::SensingTick,
+            &SensingTick {
+                step: 1,
+                measured: vec![0, 1],
+                status: SensingStatus::default(),
+            },
         );
         let (_, text) = schema(Kind::Summary);
         serde_json::from_str::<Value>(&text).unwrap();
