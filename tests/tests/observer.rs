@@ -90,10 +90,12 @@ const PLOTS: [(&str, (u32, u32)); 4] = [
 fn recording_holds_every_channel_and_plots_come_back_from_it() {
     let _g = heavy();
     let dir = scratch("recording");
-    let scenario = root().join("examples/pyramid/lockstep.toml");
+    // Through the fake Vicon: the world publishes mocap frames, the sensing service
+    // measures; lock-step, so every message of every step is on the bus exactly once.
+    let scenario = root().join("examples/pyramid/vicon.toml");
     let o = skein(
         &["run", scenario.to_str().unwrap(), "--out", dir.to_str().unwrap()],
-        Duration::from_secs(240),
+        Duration::from_secs(300),
     );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -125,6 +127,14 @@ fn recording_holds_every_channel_and_plots_come_back_from_it() {
         "/scene/ghost".into(),
         "/tf".into(),
         "/poses".into(),
+        format!("{p}/mocap/frame"),
+        "/mocap/frame".into(),
+        format!("{p}/sensing/status"),
+        "/sensing/status".into(),
+        format!("{p}/world/tick"),
+        "/world/tick".into(),
+        format!("{p}/sensing/tick"),
+        "/sensing/tick".into(),
     ];
     for i in 0..5 {
         for leaf in ["sensing", "cmd_vel", "status"] {
@@ -151,6 +161,14 @@ fn recording_holds_every_channel_and_plots_come_back_from_it() {
         ("json", "skein.WorldState")
     );
     assert_eq!(ch[&format!("{p}/world/state")].0, "postcard");
+    assert_eq!(
+        (ch["/mocap/frame"].0.as_str(), schema("/mocap/frame").as_str()),
+        ("json", "skein.MocapFrame")
+    );
+    // Every mocap frame the fake Vicon published is in the recording.
+    let published = summary["mocap"]["frames_published"].as_u64().unwrap();
+    assert_eq!(ch[&format!("{p}/mocap/frame")].2, published, "mocap frames");
+    assert_eq!(ch["/mocap/frame"].2, published, "decoded mocap frames");
 
     // Nothing lost: the world publishes one state per step, and the recorder kept them all
     // (its queue never overflowed) or the bus dropped very few under load.
@@ -252,19 +270,23 @@ fn foxglove_client_sees_the_swarm_live() {
     let poses = rt.block_on(async {
         let deadline = Instant::now() + Duration::from_secs(60);
         let url = format!("ws://127.0.0.1:{port}");
-        // The observer starts with the run; retry until it listens.
+        // The observer starts with the run; retry while nothing listens yet. The client
+        // offers the subprotocols the Foxglove app offers; the server picks the SDK's.
         let mut ws = loop {
             let mut req = url.as_str().into_client_request().unwrap();
-            req.headers_mut()
-                .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+            req.headers_mut().insert(
+                "Sec-WebSocket-Protocol",
+                "foxglove.sdk.v1, foxglove.websocket.v1".parse().unwrap(),
+            );
             match tokio_tungstenite::connect_async(req).await {
                 Ok((ws, resp)) => {
                     let proto = resp.headers().get("Sec-WebSocket-Protocol").unwrap();
-                    assert_eq!(proto, "foxglove.websocket.v1");
+                    assert_eq!(proto, "foxglove.sdk.v1");
                     break ws;
                 }
-                Err(e) if Instant::now() < deadline => {
-                    let _ = e;
+                Err(tokio_tungstenite::tungstenite::Error::Io(e))
+                    if e.kind() == std::io::ErrorKind::ConnectionRefused && Instant::now() < deadline =>
+                {
                     tokio::time::sleep(Duration::from_millis(50)).await;
                 }
                 Err(e) => panic!("cannot connect to {url}: {e}"),
