@@ -85,7 +85,11 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
 
 /// Design gains for `formation` and write them to `out`; returns the printable report.
 pub fn design_to(formation: &Formation, opts: &DesignOptions, out: &Path) -> anyhow::Result<String> {
-    let d = design(formation, opts)?;
+    let spinner =
+        skein_deploy::progress::Spinner::new(format!("designing gains for {} agents (SDP)", formation.n()));
+    let d = design(formation, opts);
+    spinner.finish();
+    let d = d?;
     d.gains
         .write(out)
         .with_context(|| format!("writing {}", out.display()))?;

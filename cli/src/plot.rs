@@ -7,7 +7,7 @@ use clap::Args;
 
 #[derive(Args)]
 pub struct PlotArgs {
-    /// Run directory holding recording.mcap (written by `skein run`, `skein demo`, `skein up`).
+    /// Run directory holding recording.mcap (written by `skein run` and `skein demo`).
     pub run_dir: PathBuf,
 }
 

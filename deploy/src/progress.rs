@@ -78,6 +78,29 @@ impl MissionProgress {
     }
 }
 
+/// A spinner on stderr for long work of unknown length (a designer solve), only on a
+/// terminal; `finish` clears it.
+pub struct Spinner(Option<ProgressBar>);
+
+impl Spinner {
+    pub fn new(msg: impl Into<String>) -> Spinner {
+        let msg = msg.into();
+        Spinner(std::io::stderr().is_terminal().then(|| {
+            let b = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+            b.set_style(ProgressStyle::with_template("  {spinner} {msg} {elapsed}").expect("valid template"));
+            b.set_message(msg);
+            b.enable_steady_tick(Duration::from_millis(120));
+            b
+        }))
+    }
+
+    pub fn finish(self) {
+        if let Some(b) = self.0 {
+            b.finish_and_clear();
+        }
+    }
+}
+
 fn phase(p: Phase) -> &'static str {
     match p {
         Phase::Waiting => "waiting",

@@ -54,11 +54,20 @@ struct Args {
     /// Samples the recorder may fall behind by before it drops (and counts) new ones.
     #[arg(long, default_value_t = DEFAULT_QUEUE)]
     queue: usize,
+    /// Scheduling niceness of the observer (0-19): by default it yields the CPU to the
+    /// world and the agents, and catches up from its queue.
+    #[arg(long, default_value_t = 10)]
+    nice: i32,
 }
 
 fn main() -> ExitCode {
     skein_bus::init_logging("info");
     let args = Args::parse();
+    // Before any thread exists: on Linux niceness is per thread, and threads inherit it.
+    // SAFETY: setpriority only changes this process's scheduling priority.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, args.nice.clamp(0, 19)) } != 0 {
+        tracing::warn!("cannot lower the observer's priority");
+    }
     let rt = match skein_bus::runtime() {
         Ok(rt) => rt,
         Err(e) => {

@@ -31,8 +31,11 @@ pub enum Heard {
     Alive { key: String, alive: bool, recv_ns: u64 },
 }
 
-/// Default queue length: about 10 s of a 5-agent swarm at 50 Hz (sensing, commands, state).
-pub const DEFAULT_QUEUE: usize = 8192;
+/// Default queue length: a 60 s lock-step mission of 5 agents is about 60k samples, so the
+/// recorder, running at a lower priority than the control path, can fall a whole mission
+/// behind and still catch up; in real time it is about 40 minutes of a 5-agent swarm
+/// (at most a few hundred bytes a sample: tens of MB if ever full).
+pub const DEFAULT_QUEUE: usize = 1 << 17;
 
 /// The live subscriptions; dropping the tap undeclares them.
 pub struct Tap {
