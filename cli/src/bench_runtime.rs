@@ -589,6 +589,8 @@ async fn mission(
         port: None,
         clock: Some(clock),
         progress: false,
+        // A benchmark measures the swarm, not the recorder (its cost: BENCHMARKS.md).
+        observer: skein_deploy::ObserverOptions::off(),
     };
     let cpu_before = skein_deploy::cpu_seconds("self").unwrap_or(0.0);
     let outcome = run_mission(spec)
