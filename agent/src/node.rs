@@ -45,8 +45,11 @@ impl AgentNode {
             .express(express)
             .await
             .map_err(|e| anyhow::anyhow!("declare publisher: {e}"))?;
+        // Express: a status is rare, and the last one (at shutdown) must leave before the
+        // session closes rather than wait in a batch.
         let status_pub = session
             .declare_publisher(keys.status(self.id))
+            .express(true)
             .await
             .map_err(|e| anyhow::anyhow!("declare status publisher: {e}"))?;
 
@@ -138,6 +141,10 @@ impl AgentNode {
 
         let mut watchdog = tokio::time::interval(self.stale_after / 2);
         watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        // A first status right away, so observers see every agent's counters from the start
+        // even if the mission is over before the first period.
+        let first = shared.lock().unwrap_or_else(|e| e.into_inner()).intake.counters;
+        publish_status(&status_pub, &first).await;
         let mut last_status = Instant::now();
         let shutdown = skein_bus::shutdown_signal();
         tokio::pin!(shutdown);

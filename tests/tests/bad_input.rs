@@ -20,7 +20,9 @@ fn world_drops_and_counts_bad_commands_and_flies_on() {
     let dir = scratch("bad-commands");
     let scenario = pyramid_scenario(&dir, |t| t, "");
     let rt = runtime();
-    let m = Mission::start(&scenario, &dir.join("out"), "badcmd", &[]);
+    // Without the recorder: it subscribes to the command keys too, and the publishers below
+    // wait until *the world* listens (matching status), which must not be the observer.
+    let m = Mission::start(&scenario, &dir.join("out"), "badcmd", &["--no-record"]);
     let rec = Recorder::new(&rt, &m.endpoint, "badcmd");
     let keys = Keys::new("badcmd").unwrap();
     let good = CmdVel {
