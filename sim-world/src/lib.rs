@@ -41,3 +41,22 @@ pub mod vehicle;
 pub mod world;
 
 pub use world::World;
+
+/// The scenario a world or sensing-service process runs: the file, with the command line's
+/// `--seed` and `--clock` overrides applied. Both processes must agree on them.
+pub fn load_scenario(
+    path: &std::path::Path,
+    seed: Option<u64>,
+    clock: Option<&str>,
+) -> Result<skein_config::Scenario, skein_config::ConfigError> {
+    let mut scenario = skein_config::Scenario::load(path)?;
+    if let Some(seed) = seed {
+        scenario.seed = seed;
+    }
+    match clock {
+        Some("lockstep") => scenario.clock.mode = skein_config::scenario::ClockMode::Lockstep,
+        Some("realtime") => scenario.clock.mode = skein_config::scenario::ClockMode::Realtime,
+        _ => {}
+    }
+    Ok(scenario)
+}

@@ -5,8 +5,6 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use skein_config::scenario::ClockMode;
-use skein_config::Scenario;
 use skein_sim::node::WorldNode;
 use skein_sim::World;
 
@@ -39,21 +37,13 @@ struct Args {
 fn main() -> ExitCode {
     skein_bus::init_logging("info,zenoh=warn");
     let args = Args::parse();
-    let mut scenario = match Scenario::load(&args.scenario) {
+    let scenario = match skein_sim::load_scenario(&args.scenario, args.seed, args.clock.as_deref()) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("skein-world: {e}");
             return ExitCode::from(2);
         }
     };
-    if let Some(seed) = args.seed {
-        scenario.seed = seed;
-    }
-    match args.clock.as_deref() {
-        Some("lockstep") => scenario.clock.mode = ClockMode::Lockstep,
-        Some("realtime") => scenario.clock.mode = ClockMode::Realtime,
-        _ => {}
-    }
     let world = match World::new(scenario) {
         Ok(w) => w,
         Err(e) => {

@@ -7,8 +7,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use skein_config::scenario::ClockMode;
-use skein_config::Scenario;
 use skein_sim::sensing_node::SensingNode;
 
 #[derive(Parser, Debug)]
@@ -34,21 +32,13 @@ struct Args {
 fn main() -> ExitCode {
     skein_bus::init_logging("info,zenoh=warn");
     let args = Args::parse();
-    let mut scenario = match Scenario::load(&args.scenario) {
+    let scenario = match skein_sim::load_scenario(&args.scenario, args.seed, args.clock.as_deref()) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("skein-sensing: {e}");
             return ExitCode::from(2);
         }
     };
-    if let Some(seed) = args.seed {
-        scenario.seed = seed;
-    }
-    match args.clock.as_deref() {
-        Some("lockstep") => scenario.clock.mode = ClockMode::Lockstep,
-        Some("realtime") => scenario.clock.mode = ClockMode::Realtime,
-        _ => {}
-    }
     let rt = match skein_bus::runtime() {
         Ok(rt) => rt,
         Err(e) => {
