@@ -583,6 +583,8 @@ async fn mission(
     let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow!("{e}"))?;
     let mut spec = MissionSpec::new(scenario, gains, mdir.clone(), SWARM.to_owned());
     spec.clock = Some(clock);
+    // A benchmark measures the swarm, not the recorder (its cost: BENCHMARKS.md).
+    spec.observer = skein_deploy::ObserverOptions::off();
     let cpu_before = skein_deploy::cpu_seconds("self").unwrap_or(0.0);
     let outcome = run_mission(spec)
         .await

@@ -18,7 +18,7 @@ use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use skein_config::{Formation, Scenario};
-use skein_deploy::{run_mission, MissionSpec};
+use skein_deploy::{run_mission, MissionSpec, ObserverOptions};
 use skein_designer::{design, DesignOptions};
 use skein_protocol::Summary;
 
@@ -227,7 +227,9 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         };
         let gains_path = dir.join("gains.json");
         gains.write(&gains_path)?;
-        let spec = MissionSpec::new(scenario, gains_path, dir.clone(), format!("campaign{k}"));
+        let mut spec = MissionSpec::new(scenario, gains_path, dir.clone(), format!("campaign{k}"));
+        // Hundreds of missions: no recorder next to them (CPU and disk).
+        spec.observer = ObserverOptions::off();
         let s = match rt.block_on(run_mission(spec)) {
             Ok(o) => o.summary,
             Err(e) => {

@@ -8,6 +8,7 @@ mod campaign;
 mod containers;
 mod design;
 mod ops;
+mod plot;
 mod run;
 mod study;
 
@@ -68,6 +69,8 @@ enum Command {
     Compose(containers::ComposeArgs),
     /// Run a swarm router with access control (as the skein-router binary does).
     Router(skein_deploy::router::RouterArgs),
+    /// Draw a run's PNG plots again from its recording (RUN_DIR/recording.mcap).
+    Plot(plot::PlotArgs),
 }
 
 fn main() -> ExitCode {
@@ -90,6 +93,7 @@ fn main() -> ExitCode {
         Command::Images(a) => containers::images(a),
         Command::Compose(a) => containers::compose(a),
         Command::Router(a) => return skein_deploy::router::main(a),
+        Command::Plot(a) => plot::main(a),
     };
     match result {
         Ok(code) => code,

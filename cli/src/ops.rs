@@ -60,7 +60,7 @@ pub fn act(a: OpArgs, action: OperatorAction) -> anyhow::Result<ExitCode> {
             OperatorAction::Land => "land",
             OperatorAction::EmergencyStop => "emergency stop",
         },
-        operator::phase_name(ack.phase),
+        ack.phase.name(),
         if ack.estopped {
             ", vehicles emergency-stopped"
         } else {

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::scenario::ClockMode;
 use skein_config::Scenario;
-use skein_deploy::{run_mission, MissionSpec};
+use skein_deploy::{run_mission, MissionSpec, ObserverOptions};
 use skein_designer::DesignOptions;
 use skein_protocol::Summary;
 
@@ -39,6 +39,31 @@ pub struct RunArgs {
     /// Restart agents (and the router) that exit before the mission ends.
     #[arg(long)]
     pub restart_crashed: bool,
+    #[command(flatten)]
+    pub observe: ObserveArgs,
+}
+
+/// The observer next to a mission (recording and live view), for `run` and `up`.
+#[derive(Args)]
+pub struct ObserveArgs {
+    /// Serve the live 3D view to Foxglove (WebSocket on 127.0.0.1, see --live-port).
+    #[arg(long)]
+    pub live: bool,
+    /// Port of the live view (a free one is used if it is taken).
+    #[arg(long, default_value_t = skein_deploy::observer::LIVE_PORT)]
+    pub live_port: u16,
+    /// Do not start the observer: no recording.mcap, no plots (for overhead measurements).
+    #[arg(long, conflicts_with = "live")]
+    pub no_record: bool,
+}
+
+impl ObserveArgs {
+    pub fn options(&self) -> ObserverOptions {
+        ObserverOptions {
+            record: !self.no_record,
+            live: self.live.then(|| ("127.0.0.1".to_owned(), self.live_port)),
+        }
+    }
 }
 
 #[derive(Args)]
@@ -63,6 +88,8 @@ pub struct UpArgs {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub observe: ObserveArgs,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -95,6 +122,7 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
     spec.clock = clock;
     spec.progress = a.progress;
     spec.restart_crashed = a.restart_crashed;
+    spec.observer = a.observe.options();
     let s = execute(spec)?;
     print_summary(&s, &a.out);
     Ok(if a.expect_converged && !s.converged {
@@ -128,6 +156,7 @@ pub fn up(a: UpArgs) -> anyhow::Result<ExitCode> {
     spec.clock = Some(ClockMode::Realtime);
     spec.progress = !a.quiet;
     spec.restart_crashed = a.restart_crashed;
+    spec.observer = a.observe.options();
     spec.announce = true;
     let s = execute(spec)?;
     print_summary(&s, &dir);
@@ -163,6 +192,7 @@ pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
     let gains = resolve_gains(&scenario, None, &dir, true)?;
     let mut spec = MissionSpec::new(scenario, gains, dir.clone(), "demo".into());
     spec.progress = true;
+    spec.observer = ObserverOptions::live_local();
     let s = execute(spec)?;
     print_summary(&s, &dir);
     Ok(if s.converged {
@@ -247,6 +277,14 @@ fn print_summary(s: &Summary, out: &Path) {
         );
     }
     println!("  summary: {}", out.join("summary.json").display());
+    let rec = out.join(skein_observer::RECORDING);
+    if rec.is_file() {
+        println!(
+            "  recording: {} (open it in Foxglove); plots: {}/",
+            rec.display(),
+            out.join(skein_observer::plots::PLOTS_DIR).display()
+        );
+    }
 }
 
 #[derive(Args)]

@@ -14,6 +14,7 @@ use skein_deploy::MissionSpec;
 use skein_protocol::Summary;
 
 use crate::run::{execute, resolve_gains};
+use skein_deploy::ObserverOptions;
 
 /// One mission's set-up, as scenario-file text.
 #[derive(Clone)]
@@ -137,7 +138,10 @@ fn mission(setup: &Setup, dir: &Path, gains_dir: &Path) -> anyhow::Result<Summar
         let designed = resolve_gains(&scenario, None, dir, false)?;
         std::fs::copy(&designed, &gains)?;
     }
-    execute(MissionSpec::new(scenario, gains, dir.join("run"), "study".into()))
+    // Many short missions, and a benchmark among them: no recorder next to them.
+    let mut spec = MissionSpec::new(scenario, gains, dir.join("run"), "study".into());
+    spec.observer = ObserverOptions::off();
+    execute(spec)
 }
 
 #[derive(Args)]

@@ -11,6 +11,7 @@
 mod error;
 pub mod formation;
 pub mod gains;
+pub mod geometry;
 pub mod scenario;
 
 pub use error::ConfigError;

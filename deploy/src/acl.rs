@@ -12,7 +12,7 @@
 //! | `world` | `P/agent/*/sensing`, `P/world/**`, `P/mocap/**` | `P/agent/*/cmd_vel`, `P/operator`, `P/sensing/**` | watch `P/alive/**`, token `P/alive/world` | commands, operator, sensing ticks and status |
 //! | `sensing` | `P/agent/*/sensing`, `P/sensing/**` | `P/mocap/**`, `P/world/**` | watch `P/alive/**`, token `P/alive/sensing` | mocap, world |
 //! | `operator` (launcher, `skein status/land/estop`) | `P/operator` | `P/world/**`, `P/agent/*/status` | watch `P/alive/**` | world, status |
-//! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**` | everything |
+//! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**`, token `P/alive/observer` | everything |
 //!
 //! Everyone may *receive* subscriber declarations under `P/**`: that is how a publisher
 //! learns that someone listens (matching), and it reveals key names only, never data.
@@ -344,6 +344,12 @@ pub fn access_control(keys: &Keys, n: usize) -> Value {
                 "ingress",
                 &LIVELINESS_WATCH,
                 vec![k("alive/**")],
+            ),
+            rule(
+                "observer-alive",
+                "ingress",
+                &["liveliness_token"],
+                vec![keys.observer_alive()],
             ),
             rule("observer-receive", "egress", &["put"], vec![k("**")]),
             rule(

@@ -1,10 +1,11 @@
 //! `skein compose SCENARIO --out DIR`: a directory that runs the mission in containers.
 //!
 //! ```text
-//! DIR/docker-compose.yml   router, world, agent-0 .. agent-N-1 (one service each)
+//! DIR/docker-compose.yml   router, world, sensing (vicon scenarios), observer,
+//!                          agent-0 .. agent-N-1 (one service each)
 //! DIR/mission/             scenario.toml, formation.toml, gains.json (designed on the host)
 //! DIR/secrets/             router.json5 (ACL), users.txt, <user>.json5 (one login each)
-//! DIR/out/                 the world writes summary.json here
+//! DIR/out/                 summary.json (world), recording.mcap and plots/ (observer)
 //! DIR/swarm.json           how `skein status/land/estop --run DIR` reach the router
 //! ```
 //!
@@ -202,6 +203,24 @@ fn compose_yaml(spec: &ComposeSpec, n: usize) -> String {
             u = Role::Sensing.user(),
         );
     }
+    // The recorder: listens to everything, publishes nothing (its login allows no more),
+    // stops by itself after the world's summary and draws the plots into out/.
+    let cmd = bus(vec![
+        "--scenario".into(),
+        "/skein/mission/scenario.toml".into(),
+        "--out".into(),
+        "/skein/out".into(),
+        "--until-summary".into(),
+    ]);
+    let _ = writeln!(
+        y,
+        "  observer:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
+         - \"./secrets/{u}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission:/skein/mission:ro\"\n      \
+         - \"./out:/skein/out\"\n",
+        img = q(&format!("skein-observer:{}", spec.tag)),
+        cmd = list(&cmd),
+        u = Role::Observer.user(),
+    );
     for i in 0..n as u32 {
         let cmd = bus(crate::mission::agent_args(&spec.scenario, i, "/skein/gains.json"));
         let _ = writeln!(

@@ -1,5 +1,5 @@
-//! `skein images`: container images of the router, the world, the sensing service and the
-//! agent, built from
+//! `skein images`: container images of the router, the world, the sensing service, the
+//! observer and the agent, built from
 //! binaries made on this machine. No registry is needed: every image is `FROM scratch`
 //! (an empty base, nothing to pull) plus one binary and, for a normal (dynamic) build, the
 //! exact shared libraries `ldd` says it loads, at the same paths. `--static` builds
@@ -13,18 +13,20 @@ use std::process::{Command, Stdio};
 use anyhow::{anyhow, bail, Context};
 
 /// (image name, binary).
-pub const IMAGES: [(&str, &str); 4] = [
+pub const IMAGES: [(&str, &str); 5] = [
     ("skein-router", "skein-router"),
     ("skein-world", "skein-world"),
     ("skein-sensing", "skein-sensing"),
+    ("skein-observer", "skein-observer"),
     ("skein-agent", "skein-agent"),
 ];
 
 /// The (crate, binary) pairs a static build compiles.
-const CRATES: [(&str, &str); 4] = [
+const CRATES: [(&str, &str); 5] = [
     ("skein-deploy", "skein-router"),
     ("skein-sim", "skein-world"),
     ("skein-sim", "skein-sensing"),
+    ("skein-observer", "skein-observer"),
     ("skein-agent", "skein-agent"),
 ];
 

@@ -12,17 +12,22 @@
 //!   operator commands), carried out at the right mission time.
 //! - [`compose`]: a docker-compose directory for a scenario.
 //! - [`images`]: `FROM scratch` container images of the router, world and agent.
+//! - [`observer`]: the recorder and live view next to a mission.
+//! - [`progress`]: progress bar or lines while a mission runs.
 
 pub mod acl;
 pub mod compose;
 pub mod faults;
 pub mod images;
 pub mod mission;
+pub mod observer;
 pub mod operator;
 pub mod procs;
+pub mod progress;
 pub mod router;
 pub mod runinfo;
 pub mod swarm;
 
 pub use mission::{cpu_seconds, run_mission, CpuTimes, MissionOutcome, MissionSpec, Startup};
+pub use observer::ObserverOptions;
 pub use swarm::{Member, Swarm};

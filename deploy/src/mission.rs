@@ -11,11 +11,13 @@ use anyhow::{anyhow, bail, Context};
 use skein_bus::{zenoh, BusArgs, ENV_PASSWORD, ENV_USER};
 use skein_config::scenario::{ClockMode, SensingSource};
 use skein_config::Scenario;
-use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Phase, Summary, WorldState};
+use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Summary, WorldState};
 
 use crate::acl::{Role, Secrets, USERS_FILE};
 use crate::faults::{Action, ProcessFaults};
+use crate::observer::{Observer, ObserverOptions};
 use crate::procs::{binary, free_port, ProcSpec};
+use crate::progress::MissionProgress;
 use crate::runinfo::{self, RunInfo};
 use crate::swarm::{Member, Swarm, SwarmPlan};
 
@@ -30,6 +32,8 @@ pub struct MissionSpec {
     pub clock: Option<ClockMode>,
     /// Print a progress line about once a second.
     pub progress: bool,
+    /// Recording (MCAP, plots) and live view; see [`crate::observer`].
+    pub observer: ObserverOptions,
     /// Restart agents (and the router) that exit before the mission ends.
     pub restart_crashed: bool,
     /// Record this run as the current swarm (for `skein status/land/estop` without
@@ -49,6 +53,7 @@ impl MissionSpec {
             port: None,
             clock: None,
             progress: false,
+            observer: ObserverOptions::default(),
             restart_crashed: false,
             announce: false,
             t0: Instant::now(),
@@ -257,8 +262,8 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     let secrets = Secrets::generate(n);
     let sdir = spec.run_dir.join("secrets");
     secrets.write(&sdir, &keys, &std::path::absolute(sdir.join(USERS_FILE))?)?;
-    let mut swarm = Swarm::start(plan(&spec, &endpoint, &secrets)?).await?;
-    let result = supervise(&spec, &keys, &endpoint, &secrets, &mut swarm).await;
+    let mut swarm = Swarm::start_router(plan(&spec, &endpoint, &secrets)?).await?;
+    let result = fly(&spec, &keys, &endpoint, &secrets, &mut swarm).await;
     swarm.shutdown(Duration::from_secs(3)).await;
     if spec.announce {
         runinfo::clear_current(&spec.run_dir);
@@ -298,21 +303,21 @@ struct Supervised {
     cpu: CpuTimes,
 }
 
-/// From start-up to the world's exit: watch, report crashes, restart if asked, carry out
-/// scripted faults, relay Ctrl-C as land / emergency stop.
-async fn supervise(
+/// The bus side of a mission, once the router listens: the launcher's own session (with
+/// the operator's rights), the observer (before anything else, so the recording has step
+/// 0), then the world and the agents, supervised until the world exits.
+async fn fly(
     spec: &MissionSpec,
     keys: &Keys,
     endpoint: &str,
     secrets: &Secrets,
     swarm: &mut Swarm,
 ) -> anyhow::Result<Supervised> {
-    let n = swarm.agents();
     let bus = BusArgs {
         credentials: Some(secrets.credentials(Role::Operator)),
         ..BusArgs::local(endpoint, &spec.swarm)
     };
-    // The router may fail to start (port taken): do not wait 30 s to find out.
+    // The router may die at start-up (port taken): do not wait 30 s to find out.
     let opened = tokio::select! {
         s = bus.open() => Some(s),
         _ = router_died(swarm) => None,
@@ -324,6 +329,51 @@ async fn supervise(
         );
     };
     let session = session?;
+    let c = secrets.credentials(Role::Observer);
+    let observer_env = [
+        (ENV_USER.to_owned(), c.user),
+        (ENV_PASSWORD.to_owned(), c.password),
+    ];
+    let observer = crate::observer::start(
+        &spec.observer,
+        &session,
+        &spec.swarm,
+        endpoint,
+        &spec.scenario.path,
+        &spec.run_dir,
+        &observer_env,
+    )
+    .await?;
+    let result = match swarm.start_members() {
+        Ok(()) => supervise(spec, keys, endpoint, &session, swarm).await,
+        Err(e) => Err(e),
+    };
+    if let Some(o) = observer {
+        finish_observer(o, result.is_ok(), swarm).await;
+    }
+    let _ = session.close().await;
+    result
+}
+
+/// The observer stops by itself once it has the world's summary; the agents go first, so
+/// their last status is in the recording.
+async fn finish_observer(o: Observer, world_ok: bool, swarm: &mut Swarm) {
+    for i in 0..swarm.agents() as u32 {
+        swarm.stop(Member::Agent(i), Duration::from_secs(3)).await;
+    }
+    o.finish(world_ok).await;
+}
+
+/// From start-up to the world's exit: watch, report crashes, restart if asked, carry out
+/// scripted faults, relay Ctrl-C as land / emergency stop.
+async fn supervise(
+    spec: &MissionSpec,
+    keys: &Keys,
+    endpoint: &str,
+    session: &zenoh::Session,
+    swarm: &mut Swarm,
+) -> anyhow::Result<Supervised> {
+    let n = swarm.agents();
     let heard: Arc<Mutex<Heard>> = Arc::default();
     let sink = heard.clone();
     let _state_sub = session
@@ -382,7 +432,7 @@ async fn supervise(
     let period = if spec.scenario.faults.is_empty() { 100 } else { 10 };
     let mut tick = tokio::time::interval(Duration::from_millis(period));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut last_progress = Instant::now();
+    let mut progress = MissionProgress::new(&spec.scenario, spec.progress);
     let mut interrupts = 0u64;
     let mut faults = ProcessFaults::new(&spec.scenario);
     let mut scripted_restarts = 0u32;
@@ -429,6 +479,7 @@ async fn supervise(
                     swarm.log_tail(Member::World, 15)
                 );
             }
+            progress.finish();
             let cpu = CpuTimes {
                 world_s: world_cpu,
                 launcher_s: cpu_seconds("self").unwrap_or(0.0),
@@ -540,11 +591,8 @@ async fn supervise(
                 announce(&spec.run_dir, endpoint);
             }
         }
-        if spec.progress && last_progress.elapsed() >= Duration::from_secs(1) {
-            last_progress = Instant::now();
-            if let Some(ws) = &h.state {
-                print_progress(ws, spec.t0.elapsed());
-            }
+        if let Some(ws) = &h.state {
+            progress.update(ws, spec.t0.elapsed());
         }
     }
 }
@@ -562,32 +610,4 @@ async fn router_died(swarm: &mut Swarm) {
 fn announce(run_dir: &Path, endpoint: &str) {
     println!("  router {endpoint}; run directory {}", run_dir.display());
     println!("  from another terminal: `skein status`, `skein land`, `skein estop`; Ctrl-C here lands");
-}
-
-fn print_progress(ws: &WorldState, wall: Duration) {
-    let phase = match ws.phase {
-        Phase::Waiting => "waiting",
-        Phase::TakeOff => "take-off",
-        Phase::Formation => "formation",
-        Phase::Landing => "landing",
-        Phase::Done => "done",
-    };
-    let mut min_sep = f64::INFINITY;
-    for (i, a) in ws.vehicles.iter().enumerate() {
-        for b in &ws.vehicles[i + 1..] {
-            let d = ((a.pos[0] - b.pos[0]).powi(2)
-                + (a.pos[1] - b.pos[1]).powi(2)
-                + (a.pos[2] - b.pos[2]).powi(2))
-            .sqrt();
-            min_sep = min_sep.min(d);
-        }
-    }
-    println!(
-        "  t={:6.1}s (wall {:5.1}s)  {:<9}  formation error {:7.3}%  min separation {:.2} m",
-        ws.t_ns as f64 * 1e-9,
-        wall.as_secs_f64(),
-        phase,
-        ws.formation_error * 100.0,
-        min_sep
-    );
 }

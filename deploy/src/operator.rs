@@ -122,16 +122,6 @@ pub struct StatusReport {
     pub window_s: f64,
 }
 
-pub fn phase_name(p: Phase) -> &'static str {
-    match p {
-        Phase::Waiting => "waiting",
-        Phase::TakeOff => "take-off",
-        Phase::Formation => "formation",
-        Phase::Landing => "landing",
-        Phase::Done => "done",
-    }
-}
-
 #[derive(Default)]
 struct Seen {
     status: BTreeMap<u32, Vec<(Instant, AgentStatus)>>,
@@ -219,7 +209,7 @@ pub async fn status(target: &Target, window: Duration) -> anyhow::Result<StatusR
         })
         .collect();
     let world = seen.world.map(|ws| WorldRow {
-        phase: phase_name(ws.phase).into(),
+        phase: ws.phase.name().into(),
         t_s: ws.t_ns as f64 * 1e-9,
         formation_error: ws.formation_error,
         vehicles_without_command: ws

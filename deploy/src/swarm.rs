@@ -76,6 +76,14 @@ pub struct Swarm {
 impl Swarm {
     /// Start the router, wait until it listens, then start the world and the agents.
     pub async fn start(plan: SwarmPlan) -> anyhow::Result<Swarm> {
+        let mut swarm = Swarm::start_router(plan).await?;
+        swarm.start_members()?;
+        Ok(swarm)
+    }
+
+    /// Only the router, until it listens: whoever must be on the bus before the mission
+    /// starts (the observer, to record step 0) connects now, then [`Self::start_members`].
+    pub async fn start_router(plan: SwarmPlan) -> anyhow::Result<Swarm> {
         let mut swarm = Swarm {
             plan,
             slots: BTreeMap::new(),
@@ -83,17 +91,22 @@ impl Swarm {
         };
         swarm.spawn_router(false)?;
         swarm.router_ready().await?;
+        Ok(swarm)
+    }
+
+    /// The world, the sensing service (if any) and the agents.
+    pub fn start_members(&mut self) -> anyhow::Result<()> {
         let mut members = vec![Member::World];
-        if swarm.plan.sensing.is_some() {
+        if self.plan.sensing.is_some() {
             members.push(Member::Sensing);
         }
-        members.extend((0..swarm.plan.agents.len() as u32).map(Member::Agent));
+        members.extend((0..self.plan.agents.len() as u32).map(Member::Agent));
         for m in members {
-            let proc = swarm
+            let proc = self
                 .spec(m)
-                .spawn(&swarm.plan.run_dir)
+                .spawn(&self.plan.run_dir)
                 .with_context(|| format!("starting the {m}"))?;
-            swarm.slots.insert(
+            self.slots.insert(
                 m,
                 Slot {
                     proc,
@@ -102,7 +115,7 @@ impl Swarm {
                 },
             );
         }
-        Ok(swarm)
+        Ok(())
     }
 
     fn spawn_router(&mut self, again: bool) -> anyhow::Result<()> {

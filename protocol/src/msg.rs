@@ -70,6 +70,19 @@ pub enum Phase {
     Done,
 }
 
+impl Phase {
+    /// The phase as people read it (progress lines, `skein status`, the live view).
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Waiting => "waiting",
+            Phase::TakeOff => "take-off",
+            Phase::Formation => "formation",
+            Phase::Landing => "landing",
+            Phase::Done => "done",
+        }
+    }
+}
+
 /// Per-vehicle flags in [`VehicleState`].
 pub mod vehicle_flags {
     /// The vehicle's last command is older than the watchdog limit: it hovers.

@@ -41,6 +41,8 @@ pub fn build_binaries() {
                 "skein-sim",
                 "-p",
                 "skein-deploy",
+                "-p",
+                "skein-observer",
             ])
             .status()
             .expect("run cargo build");

@@ -121,7 +121,13 @@ fn build_images() {
             String::from_utf8_lossy(&o.stderr)
         );
         let listing = String::from_utf8_lossy(&o.stdout).to_string();
-        for image in ["skein-router", "skein-world", "skein-sensing", "skein-agent"] {
+        for image in [
+            "skein-router",
+            "skein-world",
+            "skein-sensing",
+            "skein-observer",
+            "skein-agent",
+        ] {
             assert!(listing.contains(&format!("{image}:{TAG}")), "{listing}");
         }
     });
@@ -188,6 +194,15 @@ fn converges_then_down(project: Project, dir: &Path) {
     assert_eq!(s["converged"], true, "{s:#}");
     assert_eq!(s["collisions"], 0);
     assert_eq!(s["agents"], 5);
+    // The observer container records the mission and draws its plots after the summary.
+    let recorded = wait_until(Duration::from_secs(60), || {
+        dir.join("out/plots/formation_error.png").is_file()
+    });
+    assert!(recorded, "the observer wrote no plots in out/plots");
+    let mcap = std::fs::metadata(dir.join("out/recording.mcap"))
+        .map(|m| m.len())
+        .unwrap_or(0);
+    assert!(mcap > 100_000, "recording.mcap holds the mission ({mcap} bytes)");
     let down = project.compose(&["down", "--timeout", "5"], Duration::from_secs(120));
     assert!(
         down.status.success(),
