@@ -71,8 +71,9 @@ fn alive_from_outside(dir: &Path) -> usize {
         Command::new(bin("skein")).args([
             "status",
             "--json",
+            // Agents send status once a second: 2.2 s always holds two, so a rate.
             "--window-s",
-            "1.5",
+            "2.2",
             "--run",
             dir.to_str().unwrap(),
         ]),
@@ -227,7 +228,7 @@ fn compose_pyramid_converges_in_containers() {
         "compose up: {}",
         String::from_utf8_lossy(&up.stderr)
     );
-    assert_eq!(project.containers().len(), 7, "router, world and 5 agents");
+    assert_eq!(project.containers().len(), 8, "router, world, observer and 5 agents");
     converges_then_down(project, &dir);
 }
 
@@ -244,7 +245,7 @@ fn an_agent_outside_the_containers_joins_through_the_published_port() {
     let (project, port) = compose_dir(&dir, "chost");
     let up = project.compose(
         &[
-            "up", "-d", "router", "world", "agent-0", "agent-1", "agent-2", "agent-3",
+            "up", "-d", "router", "world", "observer", "agent-0", "agent-1", "agent-2", "agent-3",
         ],
         Duration::from_secs(120),
     );
@@ -253,7 +254,7 @@ fn an_agent_outside_the_containers_joins_through_the_published_port() {
         "compose up: {}",
         String::from_utf8_lossy(&up.stderr)
     );
-    assert_eq!(project.containers().len(), 6, "agent 4 is not a container");
+    assert_eq!(project.containers().len(), 7, "agent 4 is not a container");
     let args: Vec<String> = [
         "--id",
         "4",
