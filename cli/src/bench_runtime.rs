@@ -1,7 +1,8 @@
 //! `skein bench`: runtime speed and footprint, measured against Zenoh itself.
 //!
-//! Everything runs on this machine, over loopback, through one Zenoh router embedded in
-//! this process (the same layout as `skein run`):
+//! Everything runs on this machine, over loopback. Round trips and footprints go through a
+//! Zenoh router inside this process; missions run exactly as `skein run` does, through
+//! `skein-router` (its own process, with the access-control list and logins):
 //!
 //! 1. **Round trip, bare Zenoh**: `skein-echo ping` -> router -> `skein-echo echo` -> router
 //!    -> ping. Both are separate client processes opened with `skein-bus`, like the agent.
@@ -17,6 +18,10 @@
 //!    the real-time factor (simulated seconds per wall second).
 //! 6. **Real time** at 50 Hz: command lateness and missed steps, as the world measures them
 //!    (`skein-sim`'s `timing` module defines both precisely).
+//! 7. **The floor**: the largest lock-step mission and the real-time mission again, with
+//!    every agent replaced by `skein-echo reflex`, a bare client that answers each
+//!    measurement with a zero command. What is left is the cost of one Zenoh client process
+//!    per agent, the router and the world: the limit no agent can beat on this machine.
 //!
 //! Missions use a lattice formation with a complete sensing graph, whose optimal gains
 //! have a closed form (`skein_designer::complete_graph_gains`), so no SDP is solved here.
@@ -136,7 +141,14 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
     // 5: lock-step.
     let mut lockstep = Vec::new();
     for &n in &lock_ns {
-        let t = rt.block_on(mission(&dir, n, ClockMode::Lockstep, LOCKSTEP_HZ, lock_s))?;
+        let t = rt.block_on(mission(
+            &dir,
+            n,
+            ClockMode::Lockstep,
+            LOCKSTEP_HZ,
+            lock_s,
+            Agents::Real,
+        ))?;
         println!(
             "  lock-step   N={n:3}: {:7.1} steps/s  RTF {:6.2} at {LOCKSTEP_HZ} Hz  ({} steps, world per step: sense {:.0} us, publish {:.0} us, collect {:.0} us, advance {:.0} us)",
             f(&t, "steps_per_s"),
@@ -156,7 +168,14 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         lockstep.push((n, t));
     }
     // 6: real time.
-    let realtime = rt.block_on(mission(&dir, rt_n, ClockMode::Realtime, REALTIME_HZ, rt_s))?;
+    let realtime = rt.block_on(mission(
+        &dir,
+        rt_n,
+        ClockMode::Realtime,
+        REALTIME_HZ,
+        rt_s,
+        Agents::Real,
+    ))?;
     let late = &realtime["lateness"];
     println!(
         "  real time   N={rt_n:3} at {REALTIME_HZ} Hz: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {} (of {} agent-steps), skipped ticks {}",
@@ -174,6 +193,41 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         f(&realtime["cpu"], "agent_us_per_step"),
         f(&realtime["cpu"], "world_us_per_step"),
         f(&realtime["cpu"], "router_us_per_step"),
+    );
+    // 7: the floor. The largest lock-step and the real-time mission again, with every agent
+    // replaced by a bare Zenoh client that only answers: what the bus alone costs here.
+    let floor_n = lock_ns.iter().copied().max().unwrap_or(rt_n);
+    let floor_lock = rt.block_on(mission(
+        &dir,
+        floor_n,
+        ClockMode::Lockstep,
+        LOCKSTEP_HZ,
+        lock_s,
+        Agents::Reflex,
+    ))?;
+    println!(
+        "  floor       N={floor_n:3} lock-step with bare reflex clients: RTF {:6.2}, CPU per step {:.0} us per client, world {:.0} us, router {:.0} us",
+        f(&floor_lock, "real_time_factor"),
+        f(&floor_lock["cpu"], "agent_us_per_step"),
+        f(&floor_lock["cpu"], "world_us_per_step"),
+        f(&floor_lock["cpu"], "router_us_per_step"),
+    );
+    let floor_rt = rt.block_on(mission(
+        &dir,
+        rt_n,
+        ClockMode::Realtime,
+        REALTIME_HZ,
+        rt_s,
+        Agents::Reflex,
+    ))?;
+    let floor_late = &floor_rt["lateness"];
+    println!(
+        "  floor       N={rt_n:3} real time with bare reflex clients: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {}, CPU per step {:.0} us per client",
+        f(floor_late, "p50_ms"),
+        f(floor_late, "p99_ms"),
+        f(floor_late, "max_ms"),
+        floor_late["missed_steps"],
+        f(&floor_rt["cpu"], "agent_us_per_step"),
     );
     let load_after = loadavg();
 
@@ -226,6 +280,13 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         "realtime_n100_missed_steps": late["missed_steps"],
         "realtime_n100_skipped_ticks": late["skipped_ticks"],
         "realtime": realtime,
+        "floor_n": floor_n,
+        "floor_lockstep_rtf": floor_lock["real_time_factor"],
+        "floor_realtime_p50_lateness_ms": f(floor_late, "p50_ms"),
+        "floor_realtime_p99_lateness_ms": f(floor_late, "p99_ms"),
+        "floor_realtime_missed_steps": floor_late["missed_steps"],
+        "floor_lockstep": floor_lock,
+        "floor_realtime": floor_rt,
         "bench_wall_s": started.elapsed().as_secs_f64(),
     });
     if let Some(p) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -527,6 +588,17 @@ fn lattice(n: usize) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// Who answers the world's measurements in a mission.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Agents {
+    /// `skein-agent` processes.
+    Real,
+    /// `skein-echo reflex` processes: bare Zenoh clients that answer each measurement with a
+    /// zero command. The same world, router, ACL, keys and QoS, with no controller: the
+    /// floor that one Zenoh client process per agent sets on this machine.
+    Reflex,
+}
+
 /// One mission with `n` agent processes; returns the world's `timing.json`.
 async fn mission(
     dir: &Path,
@@ -534,10 +606,12 @@ async fn mission(
     clock: ClockMode,
     rate_hz: f64,
     duration_s: f64,
+    agents: Agents,
 ) -> anyhow::Result<Value> {
+    let suffix = if agents == Agents::Reflex { "-reflex" } else { "" };
     let name = match clock {
-        ClockMode::Lockstep => format!("lockstep-n{n}"),
-        ClockMode::Realtime => format!("realtime-n{n}"),
+        ClockMode::Lockstep => format!("lockstep-n{n}{suffix}"),
+        ClockMode::Realtime => format!("realtime-n{n}{suffix}"),
     };
     let mdir = dir.join(name);
     std::fs::create_dir_all(&mdir)?;
@@ -585,6 +659,12 @@ async fn mission(
     spec.clock = Some(clock);
     // A benchmark measures the swarm, not the recorder (its cost: BENCHMARKS.md).
     spec.observer = skein_deploy::ObserverOptions::off();
+    if agents == Agents::Reflex {
+        spec.agent_stand_in = Some(skein_deploy::StandIn {
+            program: binary("skein-echo")?,
+            args: vec!["reflex".into(), "--agent".into(), "{id}".into()],
+        });
+    }
     let cpu_before = skein_deploy::cpu_seconds("self").unwrap_or(0.0);
     let outcome = run_mission(spec)
         .await

@@ -28,6 +28,6 @@ pub mod router;
 pub mod runinfo;
 pub mod swarm;
 
-pub use mission::{cpu_seconds, run_mission, CpuTimes, MissionOutcome, MissionSpec, Startup};
+pub use mission::{cpu_seconds, run_mission, CpuTimes, MissionOutcome, MissionSpec, StandIn, Startup};
 pub use observer::ObserverOptions;
 pub use swarm::{Member, Swarm};

@@ -41,6 +41,18 @@ pub struct MissionSpec {
     pub announce: bool,
     /// When the user's command started (start-up times are measured from here).
     pub t0: Instant,
+    /// Benchmarks only: run this program in place of `skein-agent` (`skein bench` measures
+    /// the floor with `skein-echo reflex`, a bare Zenoh client that answers every
+    /// measurement with a zero command).
+    pub agent_stand_in: Option<StandIn>,
+}
+
+/// A program that takes an agent's place: its arguments, with `{id}` replaced by the agent's
+/// id; the bus options (`--connect`, `--swarm`) and the agent's login are added as for an agent.
+#[derive(Debug, Clone)]
+pub struct StandIn {
+    pub program: PathBuf,
+    pub args: Vec<String>,
 }
 
 impl MissionSpec {
@@ -57,6 +69,7 @@ impl MissionSpec {
             restart_crashed: false,
             announce: false,
             t0: Instant::now(),
+            agent_stand_in: None,
         }
     }
 }
@@ -180,11 +193,20 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
     let agent_bin = binary("skein-agent")?;
     let agents = (0..spec.scenario.formation.n() as u32)
         .map(|i| {
-            let mut args = agent_args(&spec.scenario, i, &spec.gains_path.display().to_string());
+            let (program, mut args) = match &spec.agent_stand_in {
+                None => (
+                    agent_bin.clone(),
+                    agent_args(&spec.scenario, i, &spec.gains_path.display().to_string()),
+                ),
+                Some(s) => (
+                    s.program.clone(),
+                    s.args.iter().map(|a| a.replace("{id}", &i.to_string())).collect(),
+                ),
+            };
             args.extend(common.iter().cloned());
             ProcSpec {
                 name: format!("agent-{i}"),
-                program: agent_bin.clone(),
+                program,
                 args,
                 envs: creds(Role::Agent(i)),
             }

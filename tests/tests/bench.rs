@@ -1,5 +1,6 @@
 //! `skein bench --quick` runs end to end (router, echo and ping processes, an agent, two
-//! small lock-step missions and one real-time mission) and writes JSON with every key the
+//! small lock-step missions, one real-time mission and the two floor missions with bare
+//! stand-in clients) and writes JSON with every key the
 //! issue asks for, all finite.
 
 use std::time::Duration;
@@ -47,6 +48,9 @@ fn quick_bench_writes_every_key() {
         "realtime_n100_missed_steps",
         "bare_threads",
         "agent_threads",
+        "floor_lockstep_rtf",
+        "floor_realtime_p99_lateness_ms",
+        "floor_realtime_missed_steps",
     ] {
         finite(k);
     }
@@ -58,6 +62,11 @@ fn quick_bench_writes_every_key() {
         let x = x.as_f64().unwrap_or(f64::NAN);
         assert!(x.is_finite() && x > 0.0, "lockstep_rtf[{n}] = {x}");
     }
+    // The floor missions ran with stand-ins, which answered: the world stepped, and in
+    // lock-step every step waits for every answer.
+    assert!(finite("floor_lockstep_rtf") > 0.0);
+    assert!(v["floor_lockstep"]["steps"].as_u64().unwrap_or(0) > 10, "{v:#}");
+    assert!(v["floor_realtime"]["steps"].as_u64().unwrap_or(0) > 10, "{v:#}");
     let compute = v["compute_per_step"].as_array().expect("compute_per_step");
     assert!(compute.len() >= 3);
     for c in compute {

@@ -228,7 +228,11 @@ fn compose_pyramid_converges_in_containers() {
         "compose up: {}",
         String::from_utf8_lossy(&up.stderr)
     );
-    assert_eq!(project.containers().len(), 8, "router, world, observer and 5 agents");
+    assert_eq!(
+        project.containers().len(),
+        8,
+        "router, world, observer and 5 agents"
+    );
     converges_then_down(project, &dir);
 }
 

@@ -6,6 +6,10 @@
 //! - `idle`: a session and nothing else (the footprint of a bare client);
 //! - `echo --sub K1 --pub K2`: republishes every payload from K1 on K2 unchanged, with the
 //!   agent's command QoS (the round trip with no controller in it);
+//! - `reflex --agent I`: stands in for agent I in a mission (`skein bench`'s floor): holds
+//!   the agent's liveliness token and answers each measurement on I's sensing key with a
+//!   zero command on I's command key, with the agent's QoS. Everything an agent process
+//!   must do on the bus, and nothing else;
 //! - `ping --pub K1 --sub K2`: sends `Sensing` messages on K1 and times the answer on K2
 //!   (from `skein-echo echo` or from a real `skein-agent`), printing the raw round trips
 //!   (ns) as JSON on stdout.
@@ -17,6 +21,7 @@ use clap::{Parser, Subcommand};
 use skein_bus::zenoh;
 use skein_protocol::{cmd_flags, decode, encode, CmdVel, Measurement, Sensing};
 use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
 
 #[derive(Parser)]
 #[command(
@@ -40,6 +45,12 @@ enum Mode {
         sub: String,
         #[arg(long = "pub")]
         publ: String,
+    },
+    /// Stand in for agent `--agent` in a mission: answer every measurement at once with a
+    /// zero command (same keys, QoS and liveliness token as `skein-agent`).
+    Reflex {
+        #[arg(long)]
+        agent: u32,
     },
     /// Time round trips: a `Sensing` for `--agent` on `--pub`, the answer on `--sub`.
     Ping {
@@ -110,6 +121,40 @@ async fn run(args: Args) -> anyhow::Result<()> {
                     _ = &mut shutdown => break,
                 }
             }
+        }
+        Mode::Reflex { agent } => {
+            let keys = skein_protocol::Keys::new(&args.bus.swarm)?;
+            // As the agent's command publisher: drop under congestion, not express.
+            let p = session
+                .declare_publisher(keys.cmd_vel(agent))
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::RealTime)
+                .await
+                .map_err(err("publisher"))?;
+            // The same work as the agent minus the controller: decode (the world matches
+            // commands to steps by sequence number), encode, publish, in the callback.
+            let _s = session
+                .declare_subscriber(keys.sensing(agent))
+                .callback(move |sample| {
+                    if let Ok(m) = decode::<Sensing>(&sample.payload().to_bytes()) {
+                        let cmd = CmdVel {
+                            agent,
+                            seq: m.seq,
+                            stamp_ns: m.stamp_ns,
+                            vel: [0.0; 3],
+                            flags: 0,
+                        };
+                        let _ = p.put(encode(&cmd)).wait();
+                    }
+                })
+                .await
+                .map_err(err("subscribe"))?;
+            let _token = session
+                .liveliness()
+                .declare_token(keys.alive(agent))
+                .await
+                .map_err(err("liveliness token"))?;
+            skein_bus::shutdown_signal().await;
         }
         Mode::Ping {
             publ,
