@@ -48,7 +48,7 @@ pub struct MissionSpec {
 }
 
 /// A program that takes an agent's place: its arguments, with `{id}` replaced by the agent's
-/// id; the bus options (`--connect`, `--swarm`) and the agent's login are added as for an agent.
+/// id, after the bus options (`--connect`, `--swarm`); it gets the agent's login.
 #[derive(Debug, Clone)]
 pub struct StandIn {
     pub program: PathBuf,
@@ -198,12 +198,16 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
                     agent_bin.clone(),
                     agent_args(&spec.scenario, i, &spec.gains_path.display().to_string()),
                 ),
-                Some(s) => (
-                    s.program.clone(),
-                    s.args.iter().map(|a| a.replace("{id}", &i.to_string())).collect(),
-                ),
+                // Bus options first: a stand-in may take a subcommand after them.
+                Some(s) => {
+                    let mut args = common.clone();
+                    args.extend(s.args.iter().map(|a| a.replace("{id}", &i.to_string())));
+                    (s.program.clone(), args)
+                }
             };
-            args.extend(common.iter().cloned());
+            if spec.agent_stand_in.is_none() {
+                args.extend(common.iter().cloned());
+            }
             ProcSpec {
                 name: format!("agent-{i}"),
                 program,
