@@ -25,6 +25,7 @@
 //!
 //! Missions use a lattice formation with a complete sensing graph, whose optimal gains
 //! have a closed form (`skein_designer::complete_graph_gains`), so no SDP is solved here.
+//! `--knn K` flies a K-nearest-neighbour graph instead (gains from the SDP, designed here).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
@@ -63,6 +64,10 @@ pub struct BenchArgs {
     /// Simulated seconds of formation flight per lock-step mission (default 5).
     #[arg(long)]
     pub lockstep_s: Option<f64>,
+    /// Fly a K-nearest-neighbour sensing graph (gains from the SDP) instead of the complete
+    /// graph: each measurement then carries about K neighbours instead of N - 1.
+    #[arg(long, value_name = "K")]
+    pub knn: Option<usize>,
     /// Simulated (= wall) seconds of the real-time mission (default 20).
     #[arg(long)]
     pub realtime_s: Option<f64>,
@@ -104,7 +109,14 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         if n < 3 {
             bail!("agent counts must be at least 3, got {n}");
         }
+        if a.knn.is_some_and(|k| k < 3 || k >= n) {
+            bail!(
+                "--knn K needs 3 <= K < N for every N, got K = {:?} with N = {n}",
+                a.knn
+            );
+        }
     }
+    let knn = a.knn;
     let load_before = loadavg();
     let started = Instant::now();
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -148,6 +160,7 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
             LOCKSTEP_HZ,
             lock_s,
             Agents::Real,
+            knn,
         ))?;
         println!(
             "  lock-step   N={n:3}: {:7.1} steps/s  RTF {:6.2} at {LOCKSTEP_HZ} Hz  ({} steps, world per step: sense {:.0} us, publish {:.0} us, collect {:.0} us, advance {:.0} us)",
@@ -175,6 +188,7 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         REALTIME_HZ,
         rt_s,
         Agents::Real,
+        knn,
     ))?;
     let late = &realtime["lateness"];
     println!(
@@ -204,6 +218,7 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         LOCKSTEP_HZ,
         lock_s,
         Agents::Reflex,
+        knn,
     ))?;
     println!(
         "  floor       N={floor_n:3} lock-step with bare reflex clients: RTF {:6.2}, CPU per step {:.0} us per client, world {:.0} us, router {:.0} us",
@@ -219,6 +234,7 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         REALTIME_HZ,
         rt_s,
         Agents::Reflex,
+        knn,
     ))?;
     let floor_late = &floor_rt["lateness"];
     println!(
@@ -273,6 +289,7 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         "lockstep_world_phase_us": phases,
         "lockstep_agent_cpu_us_per_step": cpu,
         "realtime_n": rt_n,
+        "graph": knn.map_or("complete".to_owned(), |k| format!("knn:{k}")),
         "realtime_rate_hz": REALTIME_HZ,
         "realtime_n100_p50_lateness_ms": f(late, "p50_ms"),
         "realtime_n100_p99_lateness_ms": f(late, "p99_ms"),
@@ -573,16 +590,25 @@ fn compute_per_step(budget: usize) -> Vec<Value> {
     out
 }
 
-/// A lattice formation of `n` points, 1.2 m apart horizontally and 1 m between layers,
-/// with the complete sensing graph.
-fn lattice(n: usize) -> Vec<[f64; 3]> {
+/// A lattice formation of `n` points, 1.2 m apart horizontally and 1 m between layers.
+/// `jitter`: move each point by up to 0.15 m (deterministically), so that nearest
+/// neighbours have no ties and no sparse graph sits on collinear points.
+fn lattice(n: usize, jitter: bool) -> Vec<[f64; 3]> {
     let side = ((n as f64).cbrt().ceil() as usize).max(2);
+    // A fixed low-discrepancy sequence: the same lattice on every run.
+    let j = |i: usize, axis: f64| {
+        if jitter {
+            0.15 * ((i as f64 * axis).fract() * 2.0 - 1.0)
+        } else {
+            0.0
+        }
+    };
     (0..n)
         .map(|i| {
             [
-                (i % side) as f64 * 1.2,
-                ((i / side) % side) as f64 * 1.2,
-                (i / (side * side)) as f64,
+                (i % side) as f64 * 1.2 + j(i, 0.618_034),
+                ((i / side) % side) as f64 * 1.2 + j(i, 0.414_214),
+                (i / (side * side)) as f64 + j(i, 0.732_051) * 0.5,
             ]
         })
         .collect()
@@ -607,17 +633,31 @@ async fn mission(
     rate_hz: f64,
     duration_s: f64,
     agents: Agents,
+    knn: Option<usize>,
 ) -> anyhow::Result<Value> {
-    let suffix = if agents == Agents::Reflex { "-reflex" } else { "" };
+    let graph = knn.map_or(String::new(), |k| format!("-knn{k}"));
+    let suffix = format!("{graph}{}", if agents == Agents::Reflex { "-reflex" } else { "" });
     let name = match clock {
         ClockMode::Lockstep => format!("lockstep-n{n}{suffix}"),
         ClockMode::Realtime => format!("realtime-n{n}{suffix}"),
     };
     let mdir = dir.join(name);
     std::fs::create_dir_all(&mdir)?;
-    let points = lattice(n);
-    let fml = Formation::complete(&format!("lattice-{n}"), points.clone()).map_err(|e| anyhow!("{e}"))?;
-    let (g, _) = skein_designer::complete_graph_gains(&fml, &DesignOptions::default())?;
+    let points = lattice(n, knn.is_some());
+    let g = match knn {
+        None => {
+            let fml =
+                Formation::complete(&format!("lattice-{n}"), points.clone()).map_err(|e| anyhow!("{e}"))?;
+            skein_designer::complete_graph_gains(&fml, &DesignOptions::default())?.0
+        }
+        Some(k) => {
+            let fml = Formation::knn(&format!("lattice-{n}-knn{k}"), points.clone(), k)
+                .map_err(|e| anyhow!("{e}"))?;
+            skein_designer::design(&fml, &DesignOptions::default())
+                .with_context(|| format!("designing gains for the {k}-NN lattice of {n}"))?
+                .gains
+        }
+    };
     let gains = mdir.join("gains.json");
     std::fs::write(&gains, serde_json::to_string(&g)? + "\n")?;
     let pts = |v: &[[f64; 3]]| {
@@ -629,8 +669,11 @@ async fn mission(
     std::fs::write(
         mdir.join("formation.toml"),
         format!(
-            "name = \"lattice-{n}\"\npoints = [{}]\ngraph = \"complete\"\n",
-            pts(&points)
+            "name = \"lattice-{n}\"\npoints = [{}]\n{}\n",
+            pts(&points),
+            knn.map_or("graph = \"complete\"".to_owned(), |k| format!(
+                "graph = \"knn\"\nk = {k}"
+            ))
         ),
     )?;
     // Start in the air on a 1 m grid, so the formation phase begins at once, and do not
