@@ -21,15 +21,8 @@ pub struct RunArgs {
     /// Override the scenario's clock.
     #[arg(long, value_enum)]
     pub clock: Option<ClockArg>,
-    /// Gains file; default: the scenario's `gains`, else designed now into DIR/gains.json.
-    #[arg(long)]
-    pub gains: Option<PathBuf>,
-    /// Swarm name (key prefix skein/v1/<swarm>/).
-    #[arg(long, default_value = "default")]
-    pub swarm: String,
-    /// Router port on 127.0.0.1 (default: a free one).
-    #[arg(long)]
-    pub port: Option<u16>,
+    #[command(flatten)]
+    pub launch: LaunchArgs,
     /// Print progress about once a second.
     #[arg(long)]
     pub progress: bool,
@@ -41,6 +34,20 @@ pub struct RunArgs {
     pub restart_crashed: bool,
     #[command(flatten)]
     pub observe: ObserveArgs,
+}
+
+/// What `run` and `up` launch with.
+#[derive(Args)]
+pub struct LaunchArgs {
+    /// Gains file; default: the scenario's `gains`, else designed now into DIR/gains.json.
+    #[arg(long)]
+    pub gains: Option<PathBuf>,
+    /// Swarm name (key prefix skein/v1/<swarm>/).
+    #[arg(long, default_value = "default")]
+    pub swarm: String,
+    /// Router port on 127.0.0.1 (default: a free one).
+    #[arg(long)]
+    pub port: Option<u16>,
 }
 
 /// The observer next to a mission (recording and live view), for `run` and `up`.
@@ -73,15 +80,8 @@ pub struct UpArgs {
     /// Run directory (default: runs/up-<unix time>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Gains file; default: the scenario's `gains`, else designed now into DIR/gains.json.
-    #[arg(long)]
-    pub gains: Option<PathBuf>,
-    /// Swarm name (key prefix skein/v1/<swarm>/).
-    #[arg(long, default_value = "default")]
-    pub swarm: String,
-    /// Router port on 127.0.0.1 (default: a free one).
-    #[arg(long)]
-    pub port: Option<u16>,
+    #[command(flatten)]
+    pub launch: LaunchArgs,
     /// Restart agents (and the router) that exit before the mission ends.
     #[arg(long)]
     pub restart_crashed: bool,
@@ -116,9 +116,9 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let clock = a.clock.map(ClockArg::mode);
-    let gains = resolve_gains(&scenario, a.gains, &a.out, a.progress)?;
-    let mut spec = MissionSpec::new(scenario, gains, a.out.clone(), a.swarm.clone());
-    spec.port = a.port;
+    let gains = resolve_gains(&scenario, a.launch.gains, &a.out, a.progress)?;
+    let mut spec = MissionSpec::new(scenario, gains, a.out.clone(), a.launch.swarm.clone());
+    spec.port = a.launch.port;
     spec.clock = clock;
     spec.progress = a.progress;
     spec.restart_crashed = a.restart_crashed;
@@ -149,10 +149,10 @@ pub fn up(a: UpArgs) -> anyhow::Result<ExitCode> {
         scenario.formation.n(),
         dir.display()
     );
-    let gains = resolve_gains(&scenario, a.gains, &dir, !a.quiet)?;
-    let mut spec = MissionSpec::new(scenario, gains, dir.clone(), a.swarm);
+    let gains = resolve_gains(&scenario, a.launch.gains, &dir, !a.quiet)?;
+    let mut spec = MissionSpec::new(scenario, gains, dir.clone(), a.launch.swarm);
     spec.t0 = t0;
-    spec.port = a.port;
+    spec.port = a.launch.port;
     spec.clock = Some(ClockMode::Realtime);
     spec.progress = !a.quiet;
     spec.restart_crashed = a.restart_crashed;

@@ -123,11 +123,9 @@ mod tests {
         [0.0, -0.5, 1.0],
     ];
 
-    #[test]
-    fn recovers_a_rigid_move_about_z() {
-        let th = -2.3f64;
-        let moved: Vec<[f64; 3]> = PYR
-            .iter()
+    /// The pyramid turned by `th` about z and moved.
+    fn moved(th: f64) -> Vec<[f64; 3]> {
+        PYR.iter()
             .map(|p| {
                 [
                     th.cos() * p[0] - th.sin() * p[1] + 3.0,
@@ -135,7 +133,12 @@ mod tests {
                     p[2] + 0.7,
                 ]
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn recovers_a_rigid_move_about_z() {
+        let moved = moved(-2.3);
         let f = Placement::fit(&moved, &PYR).unwrap();
         for (d, p) in PYR.iter().zip(&moved) {
             let g = f.apply(d);
@@ -148,17 +151,7 @@ mod tests {
 
     #[test]
     fn error_forgives_translation_and_yaw_only() {
-        let th = 0.7f64;
-        let moved: Vec<[f64; 3]> = PYR
-            .iter()
-            .map(|p| {
-                [
-                    th.cos() * p[0] - th.sin() * p[1] + 3.0,
-                    th.sin() * p[0] + th.cos() * p[1] - 1.0,
-                    p[2] + 0.7,
-                ]
-            })
-            .collect();
+        let moved = moved(0.7);
         assert!(formation_error(&moved, &PYR) < 1e-12);
         // A mirror image in z is not the formation.
         let mirrored: Vec<[f64; 3]> = PYR.iter().map(|p| [p[0], p[1], -p[2]]).collect();

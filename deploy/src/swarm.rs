@@ -223,6 +223,12 @@ impl Swarm {
             .spec(who)
             .respawn(&self.plan.run_dir)
             .with_context(|| format!("restarting the {who}"))?;
+        self.restarted(who, proc);
+        Ok(())
+    }
+
+    /// `proc` is `who`'s new life.
+    fn restarted(&mut self, who: Member, proc: Proc) {
         self.slots.insert(
             who,
             Slot {
@@ -232,7 +238,6 @@ impl Swarm {
             },
         );
         *self.restarts.entry(who).or_insert(0) += 1;
-        Ok(())
     }
 
     /// Start agent `who` again (after a deliberate kill) under another log name, e.g.
@@ -243,15 +248,7 @@ impl Swarm {
         let proc = spec
             .spawn(&self.plan.run_dir)
             .with_context(|| format!("restarting the {who}"))?;
-        self.slots.insert(
-            who,
-            Slot {
-                proc,
-                reported: false,
-                intended: false,
-            },
-        );
-        *self.restarts.entry(who).or_insert(0) += 1;
+        self.restarted(who, proc);
         Ok(())
     }
 

@@ -146,6 +146,19 @@ impl Drop for KillOnDrop {
 }
 
 /// Start `program ARGS` with `envs`, stdout and stderr to `log`.
+/// Owned copies of command-line arguments.
+pub fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|s| s.to_string()).collect()
+}
+
+/// The environment that gives a process a login (`skein-bus` reads it).
+pub fn login_env(c: skein_bus::Credentials) -> Vec<(String, String)> {
+    vec![
+        (skein_bus::ENV_USER.to_owned(), c.user),
+        (skein_bus::ENV_PASSWORD.to_owned(), c.password),
+    ]
+}
+
 pub fn spawn_logged(program: &Path, args: &[String], envs: &[(String, String)], log: &Path) -> KillOnDrop {
     let out = std::fs::File::create(log).unwrap_or_else(|e| panic!("create {}: {e}", log.display()));
     let err = out.try_clone().unwrap();

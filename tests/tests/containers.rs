@@ -259,7 +259,7 @@ fn an_agent_outside_the_containers_joins_through_the_published_port() {
         String::from_utf8_lossy(&up.stderr)
     );
     assert_eq!(project.containers().len(), 7, "agent 4 is not a container");
-    let args: Vec<String> = [
+    let args = strings(&[
         "--id",
         "4",
         "--gains",
@@ -270,10 +270,7 @@ fn an_agent_outside_the_containers_joins_through_the_published_port() {
         &format!("tcp/127.0.0.1:{port}"),
         "--swarm",
         "chost",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    ]);
     let login = dir.join("secrets/agent-4.json5");
     let envs = vec![("SKEIN_ZENOH_CONFIG".to_owned(), login.display().to_string())];
     let _agent = spawn_logged(&bin("skein-agent"), &args, &envs, &dir.join("host-agent-4.log"));

@@ -31,17 +31,14 @@ fn router(dir: &Path, swarm: &str, n: usize) -> (KillOnDrop, String, Secrets) {
         .write(&sdir, &Keys::new(swarm).unwrap(), &sdir.join(USERS_FILE))
         .unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let args: Vec<String> = [
+    let args = strings(&[
         "--listen",
         &endpoint,
         "--config",
         sdir.join(ROUTER_FILE).to_str().unwrap(),
         "--users",
         sdir.join(USERS_FILE).to_str().unwrap(),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    ]);
     let proc = spawn_logged(&bin("skein-router"), &args, &[], &dir.join("router.log"));
     (proc, endpoint, secrets)
 }
@@ -188,7 +185,7 @@ fn an_agent_cannot_command_sense_or_read_for_another() {
     // The real world process, with its own login.
     let scen = scenario(&dir);
     let wc = secrets.credentials(Role::World);
-    let args: Vec<String> = [
+    let args = strings(&[
         "--scenario",
         scen.to_str().unwrap(),
         "--out",
@@ -197,14 +194,8 @@ fn an_agent_cannot_command_sense_or_read_for_another() {
         &ep,
         "--swarm",
         swarm,
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let envs = vec![
-        ("SKEIN_ZENOH_USER".to_owned(), wc.user),
-        ("SKEIN_ZENOH_PASSWORD".to_owned(), wc.password),
-    ];
+    ]);
+    let envs = login_env(wc);
     let mut world = spawn_logged(&bin("skein-world"), &args, &envs, &dir.join("world.log"));
 
     // Agent 3 flies its own vehicle at +0.3 m/s in x and attacks until the world is done.

@@ -303,7 +303,7 @@ fn a_process_started_before_its_router_waits_for_it() {
 
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let c = secrets.credentials(Role::Agent(1));
-    let args: Vec<String> = [
+    let args = strings(&[
         "--id",
         "1",
         "--gains",
@@ -312,14 +312,8 @@ fn a_process_started_before_its_router_waits_for_it() {
         &ep,
         "--swarm",
         swarm,
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let envs = vec![
-        ("SKEIN_ZENOH_USER".to_owned(), c.user),
-        ("SKEIN_ZENOH_PASSWORD".to_owned(), c.password),
-    ];
+    ]);
+    let envs = login_env(c);
     let mut agent = spawn_logged(&bin("skein-agent"), &args, &envs, &dir.join("agent.log"));
     // No router yet: the agent keeps trying instead of giving up.
     assert!(
@@ -327,17 +321,14 @@ fn a_process_started_before_its_router_waits_for_it() {
         "the agent gave up without a router: {}",
         std::fs::read_to_string(dir.join("agent.log")).unwrap()
     );
-    let rargs: Vec<String> = [
+    let rargs = strings(&[
         "--listen",
         &ep,
         "--config",
         sdir.join(ROUTER_FILE).to_str().unwrap(),
         "--users",
         sdir.join(USERS_FILE).to_str().unwrap(),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    ]);
     let _router = spawn_logged(&bin("skein-router"), &rargs, &[], &dir.join("router.log"));
 
     let rt = tokio::runtime::Builder::new_multi_thread()
