@@ -48,6 +48,10 @@ pub struct LaunchArgs {
     /// Router port on 127.0.0.1 (default: a free one).
     #[arg(long)]
     pub port: Option<u16>,
+    /// Mutual TLS on the bus: a fresh CA, a certificate per process, and an ACL that
+    /// names each process by login and certificate (in DIR/secrets/).
+    #[arg(long)]
+    pub tls: bool,
 }
 
 /// The observer next to a mission (recording and live view), for `run` and `up`.
@@ -119,6 +123,7 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
     let gains = resolve_gains(&scenario, a.launch.gains, &a.out, a.progress)?;
     let mut spec = MissionSpec::new(scenario, gains, a.out.clone(), a.launch.swarm.clone());
     spec.port = a.launch.port;
+    spec.tls = a.launch.tls;
     spec.clock = clock;
     spec.progress = a.progress;
     spec.restart_crashed = a.restart_crashed;
@@ -153,6 +158,7 @@ pub fn up(a: UpArgs) -> anyhow::Result<ExitCode> {
     let mut spec = MissionSpec::new(scenario, gains, dir.clone(), a.launch.swarm);
     spec.t0 = t0;
     spec.port = a.launch.port;
+    spec.tls = a.launch.tls;
     spec.clock = Some(ClockMode::Realtime);
     spec.progress = !a.quiet;
     spec.restart_crashed = a.restart_crashed;

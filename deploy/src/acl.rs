@@ -32,6 +32,8 @@ use serde_json::{json, Value};
 use skein_bus::Credentials;
 use skein_protocol::Keys;
 
+use crate::tls::Tls;
+
 /// A process's identity on the bus (its Zenoh user name).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Role {
@@ -63,11 +65,13 @@ impl fmt::Display for Role {
     }
 }
 
-/// One password per role for a swarm of `n` agents.
+/// One password per role for a swarm of `n` agents, and with [`Secrets::with_tls`] one
+/// certificate per role as well.
 #[derive(Clone)]
 pub struct Secrets {
     n: usize,
     passwords: BTreeMap<Role, String>,
+    tls: Option<Tls>,
 }
 
 impl fmt::Debug for Secrets {
@@ -95,7 +99,22 @@ impl Secrets {
             rng.fill_bytes(&mut b);
             passwords.insert(role, b.iter().map(|x| format!("{x:02x}")).collect());
         }
-        Secrets { n, passwords }
+        Secrets {
+            n,
+            passwords,
+            tls: None,
+        }
+    }
+
+    /// Mutual TLS on top of the logins: a CA, the router's certificate and one client
+    /// certificate per role (see [`crate::tls`]).
+    pub fn with_tls(mut self) -> anyhow::Result<Secrets> {
+        self.tls = Some(Tls::generate(self.passwords.keys())?);
+        Ok(self)
+    }
+
+    pub fn tls(&self) -> bool {
+        self.tls.is_some()
     }
 
     pub fn agents(&self) -> usize {
@@ -120,15 +139,39 @@ impl Secrets {
     /// Write the secrets directory: `users.txt` (the router's dictionary), `router.json5`
     /// (the ACL) and one client config `<user>.json5` per role, all readable by the
     /// owner only. `users_path` is where the router will find `users.txt` (a path inside a
-    /// container for compose).
+    /// container for compose). With TLS also `ca.pem`, `router.crt`/`.key` and
+    /// `<user>.crt`/`.key`, which the configs name by their path in `dir` (so `dir` should
+    /// be absolute, and TLS is for processes that see `dir` as it is: local swarms).
     pub fn write(&self, dir: &Path, keys: &Keys, users_path: &Path) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         restrict(dir, 0o700)?;
         write_private(&dir.join(USERS_FILE), &self.dictionary())?;
-        let router = router_config(keys, self.n, users_path);
+        let tls_files = |name: &str| TlsFiles {
+            ca: dir.join(CA_FILE),
+            cert: dir.join(format!("{name}.crt")),
+            key: dir.join(format!("{name}.key")),
+        };
+        if let Some(tls) = &self.tls {
+            write_private(&dir.join(CA_FILE), &tls.ca_cert)?;
+            let mut pems: Vec<(String, &crate::tls::Pem)> = vec![("router".into(), &tls.router)];
+            pems.extend(tls.clients.iter().map(|(r, p)| (r.user(), p)));
+            for (name, pem) in pems {
+                let f = tls_files(&name);
+                write_private(&f.cert, &pem.cert)?;
+                write_private(&f.key, &pem.key)?;
+            }
+        }
+        let tls = self.tls.is_some();
+        let router = router_config(
+            keys,
+            self.n,
+            users_path,
+            tls.then(|| tls_files("router")).as_ref(),
+        );
         write_private(&dir.join(ROUTER_FILE), &pretty(&router))?;
         for role in self.passwords.keys() {
-            let cfg = client_config(&self.credentials(*role));
+            let files = tls.then(|| tls_files(&role.user()));
+            let cfg = client_config(&self.credentials(*role), files.as_ref());
             write_private(&dir.join(format!("{}.json5", role.user())), &pretty(&cfg))?;
         }
         Ok(())
@@ -164,18 +207,50 @@ fn restrict(path: &Path, mode: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A client's zenoh config holding only its credentials (for `--zenoh-config` /
-/// `SKEIN_ZENOH_CONFIG`: a mounted file in a container, or `skein status --run DIR`).
-pub fn client_config(c: &Credentials) -> Value {
-    json!({ "transport": { "auth": { "usrpwd": { "user": c.user, "password": c.password } } } })
+/// The CA certificate's file name in a secrets directory.
+pub const CA_FILE: &str = "ca.pem";
+
+/// Where one process finds its TLS material.
+pub struct TlsFiles {
+    pub ca: std::path::PathBuf,
+    pub cert: std::path::PathBuf,
+    pub key: std::path::PathBuf,
 }
 
-/// The router's config: the usrpwd dictionary at `users_path` and the default-deny ACL.
-pub fn router_config(keys: &Keys, n: usize, users_path: &Path) -> Value {
-    json!({
+/// A client's zenoh config holding only its credentials (for `--zenoh-config` /
+/// `SKEIN_ZENOH_CONFIG`: a mounted file in a container, or `skein status --run DIR`), and
+/// with `tls` its client certificate and the swarm's CA.
+pub fn client_config(c: &Credentials, tls: Option<&TlsFiles>) -> Value {
+    let mut cfg =
+        json!({ "transport": { "auth": { "usrpwd": { "user": c.user, "password": c.password } } } });
+    if let Some(t) = tls {
+        cfg["transport"]["link"] = json!({ "tls": {
+            "root_ca_certificate": t.ca.display().to_string(),
+            "connect_certificate": t.cert.display().to_string(),
+            "connect_private_key": t.key.display().to_string(),
+            "enable_mtls": true,
+        }});
+    }
+    cfg
+}
+
+/// The router's config: the usrpwd dictionary at `users_path` and the default-deny ACL;
+/// with `tls`, its server certificate and mutual TLS (clients must show a certificate from
+/// the swarm's CA, and the ACL names each subject by certificate too).
+pub fn router_config(keys: &Keys, n: usize, users_path: &Path, tls: Option<&TlsFiles>) -> Value {
+    let mut cfg = json!({
         "transport": { "auth": { "usrpwd": { "dictionary_file": users_path.display().to_string() } } },
-        "access_control": access_control(keys, n),
-    })
+        "access_control": access_control(keys, n, tls.is_some()),
+    });
+    if let Some(t) = tls {
+        cfg["transport"]["link"] = json!({ "tls": {
+            "root_ca_certificate": t.ca.display().to_string(),
+            "listen_certificate": t.cert.display().to_string(),
+            "listen_private_key": t.key.display().to_string(),
+            "enable_mtls": true,
+        }});
+    }
+    cfg
 }
 
 /// One rule: `flow` is "ingress" or "egress".
@@ -191,8 +266,9 @@ fn rule(id: &str, flow: &str, messages: &[&str], key_exprs: Vec<String>) -> Valu
 
 const LIVELINESS_WATCH: [&str; 2] = ["declare_liveliness_subscriber", "liveliness_query"];
 
-/// The `access_control` block for a swarm of `n` agents (see the table at the top).
-pub fn access_control(keys: &Keys, n: usize) -> Value {
+/// The `access_control` block for a swarm of `n` agents (see the table at the top). With
+/// `tls`, a subject is its login *and* its certificate's common name (zenoh ANDs the lists).
+pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
     let p = keys.prefix();
     let k = |s: &str| format!("{p}/{s}");
     let mut rules = Vec::new();
@@ -200,7 +276,11 @@ pub fn access_control(keys: &Keys, n: usize) -> Value {
     let mut policies = Vec::new();
     let mut grant = |role: Role, role_rules: Vec<Value>| {
         let subject = format!("user-{}", role.user());
-        subjects.push(json!({ "id": subject, "usernames": [role.user()] }));
+        let mut s = json!({ "id": subject, "usernames": [role.user()] });
+        if tls {
+            s["cert_common_names"] = json!([role.user()]);
+        }
+        subjects.push(s);
         let ids: Vec<Value> = role_rules.iter().map(|r| r["id"].clone()).collect();
         rules.extend(role_rules);
         policies.push(json!({ "rules": ids, "subjects": [subject] }));
@@ -398,7 +478,7 @@ mod tests {
     #[test]
     fn agent_rules_name_only_its_own_keys() {
         let keys = Keys::new("t").unwrap();
-        let acl = access_control(&keys, 5);
+        let acl = access_control(&keys, 5, false);
         assert_eq!(acl["default_permission"], "deny");
         let rules = acl["rules"].as_array().unwrap();
         let of = |id: &str| {
@@ -436,8 +516,25 @@ mod tests {
     #[test]
     fn router_config_is_a_valid_zenoh_config() {
         let keys = Keys::new("t").unwrap();
-        let cfg = router_config(&keys, 4, Path::new("/run/skein/users.txt"));
+        let cfg = router_config(&keys, 4, Path::new("/run/skein/users.txt"), None);
         let text = serde_json::to_string(&cfg).unwrap();
         skein_bus::zenoh::Config::from_json5(&text).expect("zenoh accepts the generated config");
+        let files = TlsFiles {
+            ca: "/s/ca.pem".into(),
+            cert: "/s/router.crt".into(),
+            key: "/s/router.key".into(),
+        };
+        let cfg = router_config(&keys, 4, Path::new("/s/users.txt"), Some(&files));
+        let text = serde_json::to_string(&cfg).unwrap();
+        skein_bus::zenoh::Config::from_json5(&text).expect("zenoh accepts the TLS router config");
+        let acl = &cfg["access_control"];
+        let agent3 = acl["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["id"] == "user-agent-3")
+            .unwrap();
+        assert_eq!(agent3["cert_common_names"], json!(["agent-3"]));
+        assert_eq!(agent3["usernames"], json!(["agent-3"]));
     }
 }

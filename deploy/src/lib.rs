@@ -4,6 +4,7 @@
 //! - [`procs`]: spawning and stopping child processes (log files, no orphans).
 //! - [`acl`]: per-process credentials and the router's access-control list.
 //! - [`router`]: the router process (`skein-router`).
+//! - [`tls`]: the swarm's CA and certificates for mutual TLS (`--tls`).
 //! - [`swarm`]: a running local swarm, member by member (restart, kill, stop).
 //! - [`mission`]: one local mission end to end (`skein run`, `skein up`, `skein demo`).
 //! - [`runinfo`]: how tools find a running swarm (`swarm.json`, the `current` pointer).
@@ -27,6 +28,7 @@ pub mod progress;
 pub mod router;
 pub mod runinfo;
 pub mod swarm;
+pub mod tls;
 
 pub use mission::{cpu_seconds, run_mission, CpuTimes, MissionOutcome, MissionSpec, StandIn, Startup};
 pub use observer::ObserverOptions;

@@ -41,6 +41,8 @@ pub struct MissionSpec {
     pub announce: bool,
     /// When the user's command started (start-up times are measured from here).
     pub t0: Instant,
+    /// Mutual TLS on the bus (a CA and one certificate per process, on top of the logins).
+    pub tls: bool,
     /// Benchmarks only: run this program in place of `skein-agent` (`skein bench` measures
     /// the floor with `skein-echo reflex`, a bare Zenoh client that answers every
     /// measurement with a zero command).
@@ -70,6 +72,7 @@ impl MissionSpec {
             announce: false,
             t0: Instant::now(),
             agent_stand_in: None,
+            tls: false,
         }
     }
 }
@@ -122,16 +125,25 @@ pub fn cpu_seconds(pid: &str) -> Option<f64> {
 /// After this many restarts a member is left down.
 const MAX_RESTARTS: u32 = 10;
 
+/// What gives a local process its login: user and password, and with TLS its config file
+/// in `sdir` (certificate, key and CA).
+fn login_env(secrets: &Secrets, sdir: &Path, role: Role) -> Vec<(String, String)> {
+    let c = secrets.credentials(role);
+    let mut env = vec![
+        (ENV_USER.to_owned(), c.user),
+        (ENV_PASSWORD.to_owned(), c.password),
+    ];
+    if secrets.tls() {
+        let cfg = sdir.join(format!("{}.json5", role.user()));
+        env.push(("SKEIN_ZENOH_CONFIG".to_owned(), cfg.display().to_string()));
+    }
+    env
+}
+
 /// The processes of a local swarm, with credentials written to `run_dir/secrets/`.
 pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Result<SwarmPlan> {
     let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
-    let creds = |role: Role| {
-        let c = secrets.credentials(role);
-        vec![
-            (ENV_USER.to_owned(), c.user),
-            (ENV_PASSWORD.to_owned(), c.password),
-        ]
-    };
+    let creds = |role: Role| login_env(secrets, &sdir, role);
     let router = ProcSpec {
         name: "router".into(),
         program: binary("skein-router")?,
@@ -219,7 +231,11 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
     Ok(SwarmPlan {
         run_dir: spec.run_dir.clone(),
         router,
-        router_addr: endpoint.strip_prefix("tcp/").and_then(|a| a.parse().ok()),
+        // TLS runs over TCP: a plain connect says the router listens either way.
+        router_addr: endpoint
+            .strip_prefix("tcp/")
+            .or_else(|| endpoint.strip_prefix("tls/"))
+            .and_then(|a| a.parse().ok()),
         world,
         sensing,
         agents,
@@ -284,10 +300,14 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         Some(p) => p,
         None => free_port().context("finding a free port for the router")?,
     };
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let secrets = Secrets::generate(n);
-    let sdir = spec.run_dir.join("secrets");
-    secrets.write(&sdir, &keys, &std::path::absolute(sdir.join(USERS_FILE))?)?;
+    let (endpoint, secrets) = if spec.tls {
+        (format!("tls/127.0.0.1:{port}"), Secrets::generate(n).with_tls()?)
+    } else {
+        (format!("tcp/127.0.0.1:{port}"), Secrets::generate(n))
+    };
+    // Absolute: the configs name the TLS files by path, and children may run elsewhere.
+    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
+    secrets.write(&sdir, &keys, &sdir.join(USERS_FILE))?;
     let mut swarm = Swarm::start_router(plan(&spec, &endpoint, &secrets)?).await?;
     let result = fly(&spec, &keys, &endpoint, &secrets, &mut swarm).await;
     swarm.shutdown(Duration::from_secs(3)).await;
@@ -341,6 +361,12 @@ async fn fly(
 ) -> anyhow::Result<Supervised> {
     let bus = BusArgs {
         credentials: Some(secrets.credentials(Role::Operator)),
+        // With TLS the operator's config file holds its certificate and the CA.
+        zenoh_config: secrets.tls().then(|| {
+            spec.run_dir
+                .join("secrets")
+                .join(format!("{}.json5", Role::Operator.user()))
+        }),
         ..BusArgs::local(endpoint, &spec.swarm)
     };
     // The router may die at start-up (port taken): do not wait 30 s to find out.
@@ -355,11 +381,11 @@ async fn fly(
         );
     };
     let session = session?;
-    let c = secrets.credentials(Role::Observer);
-    let observer_env = [
-        (ENV_USER.to_owned(), c.user),
-        (ENV_PASSWORD.to_owned(), c.password),
-    ];
+    let observer_env = login_env(
+        secrets,
+        &std::path::absolute(spec.run_dir.join("secrets"))?,
+        Role::Observer,
+    );
     let observer = crate::observer::start(
         &spec.observer,
         &session,

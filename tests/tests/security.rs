@@ -303,3 +303,112 @@ fn an_agent_cannot_command_sense_or_read_for_another() {
     );
     drop(tokens);
 }
+
+/// `--tls`: the router accepts a client only with a certificate from the swarm's CA *and*
+/// a valid login; a valid login without a certificate, or with a certificate from another
+/// CA, does not connect.
+#[test]
+fn with_mutual_tls_a_login_alone_or_a_foreign_certificate_is_refused() {
+    let dir = scratch("sec-tls");
+    let sdir = std::path::absolute(dir.join("secrets")).unwrap();
+    let keys = Keys::new("tls").unwrap();
+    let secrets = Secrets::generate(5).with_tls().unwrap();
+    secrets.write(&sdir, &keys, &sdir.join(USERS_FILE)).unwrap();
+    // Another swarm's CA and certificates, for the forged client.
+    let other = std::path::absolute(dir.join("other")).unwrap();
+    Secrets::generate(5)
+        .with_tls()
+        .unwrap()
+        .write(&other, &keys, &other.join(USERS_FILE))
+        .unwrap();
+    let ep = format!("tls/127.0.0.1:{}", free_port());
+    let args = strings(&[
+        "--listen",
+        &ep,
+        "--config",
+        sdir.join(ROUTER_FILE).to_str().unwrap(),
+        "--users",
+        sdir.join(USERS_FILE).to_str().unwrap(),
+    ]);
+    let _router = spawn_logged(&bin("skein-router"), &args, &[], &dir.join("router.log"));
+    let rt = rt();
+    let with_config = |cfg: PathBuf, timeout_s: f64| {
+        let mut b = bus(&ep, "tls", None, timeout_s);
+        b.zenoh_config = Some(cfg);
+        rt.block_on(b.open())
+    };
+    // Positive control: agent 2's own config (login, certificate, CA).
+    let ok = with_config(sdir.join("agent-2.json5"), 10.0);
+    assert!(
+        ok.is_ok(),
+        "agent 2 with its login and certificate connects: {:?}",
+        ok.err()
+    );
+    let login = secrets.credentials(Role::Agent(2));
+    let forged = |name: &str, tls: serde_json::Value| {
+        let cfg = serde_json::json!({ "transport": {
+            "auth": { "usrpwd": { "user": login.user, "password": login.password } },
+            "link": { "tls": tls },
+        }});
+        let p = dir.join(name);
+        std::fs::write(&p, cfg.to_string()).unwrap();
+        p
+    };
+    let ca = sdir.join("ca.pem").display().to_string();
+    let cases = [
+        (
+            "a valid login and the CA but no client certificate",
+            forged("no-cert.json5", serde_json::json!({ "root_ca_certificate": ca })),
+        ),
+        (
+            "a valid login with a certificate from another CA",
+            forged(
+                "foreign-cert.json5",
+                serde_json::json!({
+                    "root_ca_certificate": ca,
+                    "connect_certificate": other.join("agent-2.crt").display().to_string(),
+                    "connect_private_key": other.join("agent-2.key").display().to_string(),
+                    "enable_mtls": true,
+                }),
+            ),
+        ),
+    ];
+    for (what, cfg) in cases {
+        let r = with_config(cfg, 1.0);
+        assert!(r.is_err(), "a session with {what} must not connect");
+    }
+}
+
+/// A whole mission over mutual TLS (`skein run --tls`): router, world, observer and five
+/// agents, each with its own login and certificate, converge as over plain TCP.
+#[test]
+fn a_mission_flies_over_mutual_tls() {
+    let _g = heavy();
+    let dir = scratch("sec-tls-run");
+    // The lock-step pyramid, as every mission test flies it.
+    let scen = root().join("examples/pyramid/lockstep.toml");
+    let out = dir.join("out");
+    let o = skein(
+        &[
+            "run",
+            scen.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--tls",
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(
+        o.status.success(),
+        "skein run --tls\nstdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["converged"], true, "{s:#}");
+    let run = read_json(&out.join("swarm.json"));
+    assert!(run["connect"][0].as_str().unwrap().starts_with("tls/"), "{run:#}");
+    assert!(out.join("secrets/agent-3.crt").is_file() && out.join("secrets/ca.pem").is_file());
+    // The observer connected too (its own certificate) and recorded the mission.
+    assert!(std::fs::metadata(out.join("recording.mcap")).is_ok_and(|m| m.len() > 10_000));
+}
