@@ -146,6 +146,20 @@ impl Drop for KillOnDrop {
 }
 
 /// Start `program ARGS` with `envs`, stdout and stderr to `log`.
+/// `skein-router` listening on `endpoint`, with the ACL and logins written to `secrets`
+/// (`skein_deploy::acl::Secrets::write`), logging to `log`.
+pub fn spawn_router(endpoint: &str, secrets: &Path, log: &Path) -> KillOnDrop {
+    let args = strings(&[
+        "--listen",
+        endpoint,
+        "--config",
+        secrets.join(skein_deploy::acl::ROUTER_FILE).to_str().unwrap(),
+        "--users",
+        secrets.join(skein_deploy::acl::USERS_FILE).to_str().unwrap(),
+    ]);
+    spawn_logged(&bin("skein-router"), &args, &[], log)
+}
+
 /// Owned copies of command-line arguments.
 pub fn strings(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| s.to_string()).collect()

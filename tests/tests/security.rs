@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use skein_bus::{zenoh, BusArgs, Credentials};
-use skein_deploy::acl::{Role, Secrets, ROUTER_FILE, USERS_FILE};
+use skein_deploy::acl::{Role, Secrets, USERS_FILE};
 use skein_protocol::{decode, encode, CmdVel, Keys, Measurement, Sensing};
 use skein_tests::*;
 use zenoh::Wait;
@@ -31,15 +31,7 @@ fn router(dir: &Path, swarm: &str, n: usize) -> (KillOnDrop, String, Secrets) {
         .write(&sdir, &Keys::new(swarm).unwrap(), &sdir.join(USERS_FILE))
         .unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let args = strings(&[
-        "--listen",
-        &endpoint,
-        "--config",
-        sdir.join(ROUTER_FILE).to_str().unwrap(),
-        "--users",
-        sdir.join(USERS_FILE).to_str().unwrap(),
-    ]);
-    let proc = spawn_logged(&bin("skein-router"), &args, &[], &dir.join("router.log"));
+    let proc = spawn_router(&endpoint, &sdir, &dir.join("router.log"));
     (proc, endpoint, secrets)
 }
 
@@ -322,15 +314,7 @@ fn with_mutual_tls_a_login_alone_or_a_foreign_certificate_is_refused() {
         .write(&other, &keys, &other.join(USERS_FILE))
         .unwrap();
     let ep = format!("tls/127.0.0.1:{}", free_port());
-    let args = strings(&[
-        "--listen",
-        &ep,
-        "--config",
-        sdir.join(ROUTER_FILE).to_str().unwrap(),
-        "--users",
-        sdir.join(USERS_FILE).to_str().unwrap(),
-    ]);
-    let _router = spawn_logged(&bin("skein-router"), &args, &[], &dir.join("router.log"));
+    let _router = spawn_router(&ep, &sdir, &dir.join("router.log"));
     let rt = rt();
     let with_config = |cfg: PathBuf, timeout_s: f64| {
         let mut b = bus(&ep, "tls", None, timeout_s);

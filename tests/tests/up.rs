@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use skein_bus::{zenoh, BusArgs};
-use skein_deploy::acl::{Role, Secrets, ROUTER_FILE, USERS_FILE};
+use skein_deploy::acl::{Role, Secrets, USERS_FILE};
 use skein_protocol::Keys;
 use skein_tests::*;
 
@@ -321,15 +321,7 @@ fn a_process_started_before_its_router_waits_for_it() {
         "the agent gave up without a router: {}",
         std::fs::read_to_string(dir.join("agent.log")).unwrap()
     );
-    let rargs = strings(&[
-        "--listen",
-        &ep,
-        "--config",
-        sdir.join(ROUTER_FILE).to_str().unwrap(),
-        "--users",
-        sdir.join(USERS_FILE).to_str().unwrap(),
-    ]);
-    let _router = spawn_logged(&bin("skein-router"), &rargs, &[], &dir.join("router.log"));
+    let _router = spawn_router(&ep, &sdir, &dir.join("router.log"));
 
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
