@@ -7,7 +7,6 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use skein_bus::zenoh;
 use skein_protocol::{cmd_flags, encode, AgentStatus, CmdVel, Keys};
-use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
 use crate::control::Controller;
@@ -31,18 +30,9 @@ impl AgentNode {
     pub async fn run(self) -> anyhow::Result<()> {
         let keys = Keys::new(&self.bus.swarm)?;
         let session = self.bus.open().await?;
-        // A late command is worse than a lost one: drop under congestion, never block.
-        // Not express: zenoh then batches the commands of many agents at the router. With
-        // express each command is a batch of its own, the router's real-time queue (2
-        // batches) overflows when N commands arrive together, and `skein bench` saw 60% of
-        // commands dropped at N = 50 in real time (BENCHMARKS.md). SKEIN_AGENT_CMD_EXPRESS=1
-        // restores express.
-        let express = std::env::var("SKEIN_AGENT_CMD_EXPRESS").is_ok_and(|v| v == "1");
-        let publisher = session
-            .declare_publisher(keys.cmd_vel(self.id))
-            .congestion_control(CongestionControl::Drop)
-            .priority(Priority::RealTime)
-            .express(express)
+        // Commands: drop rather than block, not express (see `command_publisher`).
+        let express = skein_bus::command_express();
+        let publisher = skein_bus::command_publisher(&session, keys.cmd_vel(self.id), express)
             .await
             .map_err(|e| anyhow::anyhow!("declare publisher: {e}"))?;
         // Express: a status is rare, and the last one (at shutdown) must leave before the
@@ -119,11 +109,7 @@ impl AgentNode {
             .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
         // Stale and stop commands go out on a second publisher of the same key, so the
         // callback owns the first one outright.
-        let stale_pub = session
-            .declare_publisher(keys.cmd_vel(self.id))
-            .congestion_control(CongestionControl::Drop)
-            .priority(Priority::RealTime)
-            .express(express)
+        let stale_pub = skein_bus::command_publisher(&session, keys.cmd_vel(self.id), express)
             .await
             .map_err(|e| anyhow::anyhow!("declare publisher: {e}"))?;
         let _token = session

@@ -195,6 +195,31 @@ pub fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
         .build()
 }
 
+/// Whether velocity commands go out `express`: not unless `SKEIN_AGENT_CMD_EXPRESS=1`.
+/// Without express, zenoh batches the commands of many agents at the router. With it each
+/// command is a batch of its own, the router's real-time queue (2 batches) overflows when
+/// N commands arrive together, and `skein bench` saw 60% of commands dropped at N = 50 in
+/// real time (BENCHMARKS.md).
+pub fn command_express() -> bool {
+    std::env::var("SKEIN_AGENT_CMD_EXPRESS").is_ok_and(|v| v == "1")
+}
+
+/// A publisher with the QoS of velocity commands, for the agent and for whatever stands in
+/// for it in a benchmark: a late command is worse than a lost one, so drop under
+/// congestion and never block, at the highest priority.
+pub async fn command_publisher(
+    session: &Session,
+    key: String,
+    express: bool,
+) -> Result<zenoh::pubsub::Publisher<'static>, zenoh::Error> {
+    session
+        .declare_publisher(key)
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .priority(zenoh::qos::Priority::RealTime)
+        .express(express)
+        .await
+}
+
 /// Wait for Ctrl-C or SIGTERM (so `docker stop` and the launcher shut us down cleanly).
 pub async fn shutdown_signal() {
     #[cfg(unix)]

@@ -175,32 +175,58 @@ fn compose_yaml(spec: &ComposeSpec, n: usize) -> String {
         user = q(&spec.user),
         port = q(&format!("{}:{}:{ROUTER_PORT}", spec.publish_addr, spec.host_port)),
     );
+    // A client service: its login mounted as its zenoh config, plus `mounts`.
+    let client = |y: &mut String,
+                  name: &str,
+                  image: &str,
+                  role: Role,
+                  cmd: Vec<String>,
+                  mounts: &[&str],
+                  restart: bool| {
+        let _ = write!(
+            y,
+            "  {name}:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
+             - \"./secrets/{u}.json5:/run/skein/zenoh.json5:ro\"\n",
+            img = q(&format!("{image}:{}", spec.tag)),
+            cmd = list(&cmd),
+            u = role.user(),
+        );
+        for m in mounts {
+            let _ = writeln!(y, "      - {}", q(m));
+        }
+        if restart {
+            y.push_str("    restart: on-failure\n");
+        }
+        y.push('\n');
+    };
+    let mission = "./mission:/skein/mission:ro";
+    let out = "./out:/skein/out";
     let world_cmd = bus(vec![
         "--scenario".into(),
         "/skein/mission/scenario.toml".into(),
         "--out".into(),
         "/skein/out".into(),
     ]);
-    let _ = writeln!(
-        y,
-        "  world:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
-         - \"./secrets/{w}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission:/skein/mission:ro\"\n      \
-         - \"./out:/skein/out\"\n",
-        img = q(&format!("skein-world:{}", spec.tag)),
-        cmd = list(&world_cmd),
-        w = Role::World.user(),
+    client(
+        &mut y,
+        "world",
+        "skein-world",
+        Role::World,
+        world_cmd,
+        &[mission, out],
+        false,
     );
     if spec.scenario.sensing.source == skein_config::scenario::SensingSource::Vicon {
         // The sensing service: the world's arguments without its output directory.
         let cmd = bus(vec!["--scenario".into(), "/skein/mission/scenario.toml".into()]);
-        let _ = writeln!(
-            y,
-            "  sensing:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
-             - \"./secrets/{u}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission:/skein/mission:ro\"\n    \
-             restart: on-failure\n",
-            img = q(&format!("skein-sensing:{}", spec.tag)),
-            cmd = list(&cmd),
-            u = Role::Sensing.user(),
+        client(
+            &mut y,
+            "sensing",
+            "skein-sensing",
+            Role::Sensing,
+            cmd,
+            &[mission],
+            true,
         );
     }
     // The recorder: listens to everything, publishes nothing (its login allows no more),
@@ -212,25 +238,26 @@ fn compose_yaml(spec: &ComposeSpec, n: usize) -> String {
         "/skein/out".into(),
         "--until-summary".into(),
     ]);
-    let _ = writeln!(
-        y,
-        "  observer:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
-         - \"./secrets/{u}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission:/skein/mission:ro\"\n      \
-         - \"./out:/skein/out\"\n",
-        img = q(&format!("skein-observer:{}", spec.tag)),
-        cmd = list(&cmd),
-        u = Role::Observer.user(),
+    client(
+        &mut y,
+        "observer",
+        "skein-observer",
+        Role::Observer,
+        cmd,
+        &[mission, out],
+        false,
     );
     for i in 0..n as u32 {
         let cmd = bus(crate::mission::agent_args(&spec.scenario, i, "/skein/gains.json"));
-        let _ = writeln!(
-            y,
-            "  agent-{i}:\n    <<: *client\n    image: {img}\n    command: {cmd}\n    volumes:\n      \
-             - \"./secrets/{u}.json5:/run/skein/zenoh.json5:ro\"\n      - \"./mission/gains.json:/skein/gains.json:ro\"\n    \
-             restart: on-failure\n",
-            img = q(&format!("skein-agent:{}", spec.tag)),
-            cmd = list(&cmd),
-            u = Role::Agent(i).user(),
+        let gains = "./mission/gains.json:/skein/gains.json:ro";
+        client(
+            &mut y,
+            &format!("agent-{i}"),
+            "skein-agent",
+            Role::Agent(i),
+            cmd,
+            &[gains],
+            true,
         );
     }
     y

@@ -637,16 +637,8 @@ fn apply_a(p: &Problem, vs: &[Mat<c64>]) -> Vec<f64> {
             if !p.blocks[b].active[e] {
                 continue;
             }
-            let idx = [i, j];
             for (s, pat) in p.patterns.iter().enumerate() {
-                let mut acc = 0.0;
-                for r in 0..2 {
-                    for cc in 0..2 {
-                        // tr(M V) = sum_rc M[r, c] V[c, r]
-                        acc += (pat[r][cc] * v[(idx[cc], idx[r])]).re;
-                    }
-                }
-                out[e * nv + s] -= acc;
+                out[e * nv + s] -= edge_trace(pat, v, i, j);
             }
         }
         out[k] += (0..p.n).map(|i| v[(i, i)].re).sum::<f64>();
@@ -703,15 +695,8 @@ fn schur_matrix(p: &Problem, xt: &[Mat<c64>], yt: &[Mat<c64>]) -> Mat<f64> {
             if !active[e] {
                 continue;
             }
-            let idx = [i, j];
             for (s, pat) in p.patterns.iter().enumerate() {
-                let mut acc = 0.0;
-                for r in 0..2 {
-                    for cc in 0..2 {
-                        acc += (pat[r][cc] * wmat[(idx[cc], idx[r])]).re;
-                    }
-                }
-                data[(e * nv + s) * m + k] -= acc;
+                data[(e * nv + s) * m + k] -= edge_trace(pat, &wmat, i, j);
             }
         }
         data[k * m + k] += (0..p.n).map(|i| wmat[(i, i)].re).sum::<f64>();
@@ -745,6 +730,20 @@ fn group_bounds(starts: &[usize]) -> Vec<(usize, usize)> {
     let p = starts.len();
     let size = p.div_ceil(16).max(1);
     (0..p).step_by(size).map(|c0| (c0, (c0 + size).min(p))).collect()
+}
+
+/// Re tr(M V) for the data matrix of one edge (i, j): M is zero outside rows and columns
+/// i, j, where it is the 2x2 `pat`, so tr(M V) = sum_rc pat[r][c] V[c, r] over {i, j}.
+#[inline]
+fn edge_trace(pat: &Pattern, v: &Mat<c64>, i: usize, j: usize) -> f64 {
+    let idx = [i, j];
+    let mut acc = 0.0;
+    for r in 0..2 {
+        for cc in 0..2 {
+            acc += (pat[r][cc] * v[(idx[cc], idx[r])]).re;
+        }
+    }
+    acc
 }
 
 fn mul2(a: &[[c64; 2]; 2], b: &[[c64; 2]; 2]) -> [[c64; 2]; 2] {

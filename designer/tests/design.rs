@@ -275,24 +275,8 @@ fn rejections_say_why() {
     let e = rejected(&path, "agent 0 has 1 neighbour");
     assert_eq!(e, DesignError::LowDegree { agent: 0, degree: 1 });
 
-    let octa = vec![
-        [1.0, 0.0, 0.0],
-        [-1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [0.0, -1.0, 0.0],
-        [0.0, 0.0, 1.0],
-        [0.0, 0.0, -1.0],
-    ];
-    let mut sk = Vec::new();
-    for i in 0..6 {
-        for j in i + 1..6 {
-            if !(j == i + 1 && i % 2 == 0) {
-                sk.push([i, j]); // all pairs except the 3 antipodal ones
-            }
-        }
-    }
-    assert_eq!(sk.len(), 12);
-    let octa_f = Formation::new("octahedron-skeleton", octa, &sk).unwrap();
+    let octa_f = octahedron_skeleton();
+    assert_eq!(octa_f.edges.len(), 12, "all pairs except the 3 antipodal ones");
     let e = rejected(&octa_f, "no stabilising gain");
     assert!(matches!(e, DesignError::NoStabilisingGain { .. }));
     // the monolithic path agrees

@@ -20,7 +20,6 @@ use std::time::{Duration, Instant};
 use clap::{Parser, Subcommand};
 use skein_bus::zenoh;
 use skein_protocol::{cmd_flags, decode, encode, CmdVel, Measurement, Sensing};
-use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
 #[derive(Parser)]
@@ -103,11 +102,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
                 .with(zenoh::handlers::RingChannel::new(4))
                 .await
                 .map_err(err("subscribe"))?;
-            let p = session
-                .declare_publisher(publ)
-                .congestion_control(CongestionControl::Drop)
-                .priority(Priority::RealTime)
-                .express(true)
+            let p = skein_bus::command_publisher(&session, publ, true)
                 .await
                 .map_err(err("publisher"))?;
             let shutdown = skein_bus::shutdown_signal();
@@ -124,11 +119,8 @@ async fn run(args: Args) -> anyhow::Result<()> {
         }
         Mode::Reflex { agent } => {
             let keys = skein_protocol::Keys::new(&args.bus.swarm)?;
-            // As the agent's command publisher: drop under congestion, not express.
-            let p = session
-                .declare_publisher(keys.cmd_vel(agent))
-                .congestion_control(CongestionControl::Drop)
-                .priority(Priority::RealTime)
+            // Exactly the agent's command publisher.
+            let p = skein_bus::command_publisher(&session, keys.cmd_vel(agent), skein_bus::command_express())
                 .await
                 .map_err(err("publisher"))?;
             // The same work as the agent minus the controller: decode (the world matches
@@ -170,11 +162,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
                 .with(zenoh::handlers::RingChannel::new(16))
                 .await
                 .map_err(err("subscribe"))?;
-            let p = session
-                .declare_publisher(publ)
-                .congestion_control(CongestionControl::Drop)
-                .priority(Priority::RealTime)
-                .express(true)
+            let p = skein_bus::command_publisher(&session, publ, true)
                 .await
                 .map_err(err("publisher"))?;
             // Wait until the other side is subscribed.
