@@ -49,7 +49,8 @@ pub struct LaunchArgs {
     #[arg(long)]
     pub port: Option<u16>,
     /// Mutual TLS on the bus: a fresh CA, a certificate per process, and an ACL that
-    /// names each process by login and certificate (in DIR/secrets/).
+    /// names each process by login and certificate (in DIR/secrets/). Experimental: Zenoh
+    /// 1.10.2's TLS link can abort the router under load (eclipse-zenoh/zenoh#2557).
     #[arg(long)]
     pub tls: bool,
 }

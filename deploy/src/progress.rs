@@ -51,7 +51,6 @@ impl MissionProgress {
     }
 
     pub fn update(&mut self, ws: &WorldState, wall: Duration) {
-        let line = describe(ws, wall);
         if let Some(b) = &self.bar {
             b.set_position((ws.t_ns as f64 * 1e-8) as u64);
             b.set_message(format!(
@@ -63,6 +62,8 @@ impl MissionProgress {
         }
         if self.lines && self.last_line.is_none_or(|t| wall >= t + Duration::from_secs(1)) {
             self.last_line = Some(wall);
+            // Only when a line is due: the launcher calls this every 10-100 ms.
+            let line = describe(ws, wall);
             match &self.bar {
                 // Above the bar, so the history of the error stays on screen.
                 Some(b) => b.println(line),

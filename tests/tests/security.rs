@@ -365,7 +365,12 @@ fn with_mutual_tls_a_login_alone_or_a_foreign_certificate_is_refused() {
 
 /// A whole mission over mutual TLS (`skein run --tls`): router, world, observer and five
 /// agents, each with its own login and certificate, converge as over plain TCP.
+///
+/// Not run by default: zenoh-link-tls 1.10.2 reads and writes one rustls stream from two
+/// threads (eclipse-zenoh/zenoh#2557, open), and the router aborted in rustls under this
+/// mission's traffic in 1 of 5 runs here. Run it with `--ignored`.
 #[test]
+#[ignore = "zenoh-link-tls 1.10.2 can abort the router under load (eclipse-zenoh/zenoh#2557)"]
 fn a_mission_flies_over_mutual_tls() {
     let _g = heavy();
     let dir = scratch("sec-tls-run");
