@@ -1,6 +1,6 @@
 //! Opening Zenoh sessions the same way in every Skein process.
 //!
-//! Topology (see `docs/ARCHITECTURE.md`): one router; every other process is a *client*
+//! Topology (README.md, "How it works"): one router; every other process is a *client*
 //! of it. Clients never open peer links, so the router sees (and its access-control list
 //! can police) every message. Multicast scouting is off: endpoints are always explicit,
 //! which works the same on a laptop, in containers and across hosts.
@@ -108,6 +108,22 @@ impl BusArgs {
         })
     }
 
+    /// Open a client session that publishes a burst of measurements every step (the
+    /// world, the sensing service): [`open`](Self::open) with room for a whole step's
+    /// fan-out in the send queue ([`FANOUT_QUEUE_BATCHES`]).
+    pub async fn open_fanout(&self) -> Result<Session, BusError> {
+        let mut cfg = self.client_config()?;
+        set(
+            &mut cfg,
+            "transport/link/tx/queue/size/real_time",
+            &FANOUT_QUEUE_BATCHES.to_string(),
+        )?;
+        zenoh::open(cfg).await.map_err(|e| BusError::Open {
+            endpoints: self.connect.join(","),
+            reason: e.to_string(),
+        })
+    }
+
     /// The client configuration [`open`](Self::open) uses.
     pub fn client_config(&self) -> Result<zenoh::Config, BusError> {
         let mut cfg = match &self.zenoh_config {
@@ -132,6 +148,13 @@ impl BusArgs {
         Ok(cfg)
     }
 }
+
+/// Batches (of up to 64 KiB on TCP) in the real-time send queue of a process that fans
+/// measurements out: zenoh's most, against its default of 2. A world step of 100 agents
+/// with complete graphs is 100 measurements of 2.8 KB, 280 KB, and under load the send
+/// thread may not run until the world has pushed all of them: with 2 batches the last
+/// 60 agents' measurements were dropped on such steps (`skein bench`, BENCHMARKS.md).
+pub const FANOUT_QUEUE_BATCHES: u32 = 16;
 
 /// Settings shared by clients and routers.
 fn common(cfg: &mut zenoh::Config) -> Result<(), BusError> {
@@ -186,9 +209,71 @@ pub fn router_config(
     Ok(cfg)
 }
 
-/// A small multi-thread runtime, as zenoh requires, with one worker: an agent has one
-/// control loop, and more workers only cost memory and scheduler noise on small boards.
+/// Which layout of zenoh's internal threads a process gets (see [`zenoh_threads`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Threads {
+    /// Agents, the world, sensing, the observer: every zenoh task on one worker thread.
+    Client,
+    /// Routers: receiving and routing on one worker, sending on a thread of its own.
+    Router,
+}
+
+/// The environment variable zenoh reads, once, to lay out its runtimes.
+pub const ZENOH_RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+
+/// Skein's layout of zenoh's internal runtimes, in zenoh's `ZENOH_RUNTIME` syntax (RON).
+///
+/// Zenoh's default gives a client five runtimes on five threads or more (`app`, `acc`,
+/// `net`, `rx` with two workers, `tx`), so every message received wakes an rx thread,
+/// which hands the reply to the tx thread: two thread wake-ups and two context switches
+/// per control step, in each of N processes sharing a few cores. Handing every runtime
+/// over to `app` (one worker) makes receive, callback and send one thread's work. On this
+/// project's 2-core machine that cut the CPU of a bare Zenoh client answering a 100-agent
+/// lock-step mission from 94 to 35 us per step, and raised the lock-step real-time factor
+/// at N = 100 from 0.88 to 1.39 (BENCHMARKS.md, "Zenoh's threads").
+///
+/// A router keeps `tx` on its own thread: a message with congestion control *block*
+/// (lock-step sensing) waits in the router's receive path for room in a slow agent's
+/// queue, and only a sending thread other than that one can make the room.
+pub fn zenoh_threads(role: Threads) -> &'static str {
+    match role {
+        Threads::Client => "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app))",
+        Threads::Router => "(app: (worker_threads: 1), rx: (handover: app), net: (handover: app), acc: (handover: app))",
+    }
+}
+
+/// Lay out zenoh's runtimes for `role` ([`zenoh_threads`]) unless the user set
+/// `ZENOH_RUNTIME` already (their layout wins). A value that is one of Skein's own
+/// layouts was inherited from a Skein parent (the launcher sets the router's layout for
+/// itself, and its children inherit its environment), so it is replaced by `role`'s.
+/// Zenoh reads the variable once, when it first starts a runtime, so this must run before
+/// any zenoh call, and (as it changes the environment) while the process has a single
+/// thread: first thing in `main`. [`runtime`] and [`router_runtime`] call it.
+pub fn use_zenoh_threads(role: Threads) {
+    let ours = [Threads::Client, Threads::Router].map(zenoh_threads);
+    let inherited = std::env::var(ZENOH_RUNTIME_ENV).ok();
+    if inherited.as_deref().is_none_or(|v| ours.contains(&v)) {
+        std::env::set_var(ZENOH_RUNTIME_ENV, zenoh_threads(role));
+    }
+}
+
+/// The runtime of a client process: zenoh's threads laid out for a client
+/// ([`use_zenoh_threads`]), then a small multi-thread tokio runtime for our own tasks,
+/// with one worker, as zenoh requires: an agent has one control loop, and more workers
+/// only cost memory and scheduler noise on small boards. Call it before any other thread
+/// exists.
 pub fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    use_zenoh_threads(Threads::Client);
+    one_worker()
+}
+
+/// [`runtime`] for a router process.
+pub fn router_runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    use_zenoh_threads(Threads::Router);
+    one_worker()
+}
+
+fn one_worker() -> std::io::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()

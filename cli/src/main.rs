@@ -75,6 +75,9 @@ enum Command {
 
 fn main() -> ExitCode {
     skein_bus::init_logging("warn");
+    // Before any thread: this process may host a router (`skein router`, the benchmark's
+    // in-process router) as well as clients (the launcher's session).
+    skein_bus::use_zenoh_threads(skein_bus::Threads::Router);
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Design(a) => design::main(a),

@@ -73,7 +73,7 @@ pub async fn serve(args: RouterArgs) -> anyhow::Result<()> {
 
 /// Entry point shared by `skein-router` and `skein router`.
 pub fn main(args: RouterArgs) -> std::process::ExitCode {
-    let rt = match skein_bus::runtime() {
+    let rt = match skein_bus::router_runtime() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("skein-router: cannot start runtime: {e}");

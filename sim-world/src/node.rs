@@ -59,7 +59,7 @@ enum Event {
 impl WorldNode {
     pub async fn run(mut self) -> anyhow::Result<Summary> {
         let keys = Keys::new(&self.bus.swarm)?;
-        let session = self.bus.open().await?;
+        let session = self.bus.open_fanout().await?;
         let n = self.world.n();
         let vicon = self.world.uses_mocap();
         let (tx, mut rx) = mpsc::unbounded_channel::<Event>();

@@ -49,7 +49,7 @@ impl SensingNode {
         let sc = &self.scenario;
         let n = sc.formation.n();
         let keys = Keys::new(&self.bus.swarm)?;
-        let session = self.bus.open().await?;
+        let session = self.bus.open_fanout().await?;
         let lockstep = sc.clock.mode == ClockMode::Lockstep;
         let neighbors: Vec<Vec<u32>> = (0..n)
             .map(|i| sc.formation.neighbors(i).into_iter().map(|j| j as u32).collect())
