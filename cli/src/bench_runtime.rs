@@ -722,17 +722,34 @@ async fn mission(
     t["late_steps"] = json!(outcome.summary.late_steps);
     // CPU per control step, from /proc: what the machine pays per step, much less
     // sensitive to other load than wall-clock numbers are.
-    let steps = t["steps"].as_f64().unwrap_or(0.0).max(1.0);
-    let c = outcome.cpu;
-    // The router is its own process now; the launcher (a client that only watches) is
-    // counted with it, as before.
-    let router_s = c.router_s + (c.launcher_s - cpu_before).max(0.0);
+    // Per control step: from the world's first state message (start-up excluded: loading
+    // 100 agents' gains and opening sessions is not a step's work) to the end.
+    let total_steps = t["steps"].as_f64().unwrap_or(0.0);
+    let end = outcome.cpu;
+    let (from_step, start) = match outcome.cpu_in_flight {
+        Some((k, c)) if (k as f64) < total_steps => (k as f64, c),
+        _ => (
+            0.0,
+            skein_deploy::CpuTimes {
+                launcher_s: cpu_before,
+                ..Default::default()
+            },
+        ),
+    };
+    let steps = (total_steps - from_step).max(1.0);
+    let agents_s = end.agents_s - start.agents_s;
+    let world_s = end.world_s - start.world_s;
+    // The router is its own process; the launcher (a client that only watches) is
+    // counted with it.
+    let router_s = (end.router_s - start.router_s) + (end.launcher_s - start.launcher_s).max(0.0);
     t["cpu"] = json!({
-        "agents_s": c.agents_s,
-        "world_s": c.world_s,
+        "measured_steps": steps,
+        "agents_s": agents_s,
+        "world_s": world_s,
         "router_and_launcher_s": router_s,
-        "agent_us_per_step": c.agents_s / (steps * n as f64) * 1e6,
-        "world_us_per_step": c.world_s / steps * 1e6,
+        "startup_agents_s": start.agents_s,
+        "agent_us_per_step": agents_s / (steps * n as f64) * 1e6,
+        "world_us_per_step": world_s / steps * 1e6,
         "router_us_per_step": router_s / steps * 1e6,
     });
     Ok(t)

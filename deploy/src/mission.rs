@@ -97,6 +97,11 @@ pub struct MissionOutcome {
     /// CPU time (user + system, seconds) used by the processes over the mission, read
     /// from /proc when the world has finished. Zero where /proc is not available.
     pub cpu: CpuTimes,
+    /// The same counters read once the world was flying (its first state message), with
+    /// the step it was at: `cpu` minus this is what the control steps cost, without
+    /// start-up (loading gains, opening sessions), which a short mission would otherwise
+    /// spread over few steps.
+    pub cpu_in_flight: Option<(u64, CpuTimes)>,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -319,6 +324,7 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         startup,
         faults_log,
         cpu,
+        cpu_in_flight,
     } = result?;
     let path = spec.run_dir.join("summary.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -332,6 +338,7 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     }
     Ok(MissionOutcome {
         cpu,
+        cpu_in_flight,
         summary,
         endpoint,
         early_exits,
@@ -347,6 +354,7 @@ struct Supervised {
     /// The scripted process faults carried out, as they happened.
     faults_log: Vec<String>,
     cpu: CpuTimes,
+    cpu_in_flight: Option<(u64, CpuTimes)>,
 }
 
 /// The bus side of a mission, once the router listens: the launcher's own session (with
@@ -490,6 +498,7 @@ async fn supervise(
     let mut scripted_restarts = 0u32;
     let mut world_cpu = 0.0;
     let mut cpu_others = CpuTimes::default();
+    let mut cpu_in_flight = None;
     use tokio::signal::unix::{signal, SignalKind};
     let mut interrupt = signal(SignalKind::interrupt())?;
     let mut terminate = signal(SignalKind::terminate())?;
@@ -542,6 +551,7 @@ async fn supervise(
                 startup,
                 faults_log: faults.log,
                 cpu,
+                cpu_in_flight,
             });
         }
         let cpu_of = |swarm: &Swarm, m: Member| swarm.pid(m).and_then(|p| cpu_seconds(&p.to_string()));
@@ -551,6 +561,18 @@ async fn supervise(
             .max(cpu_others.agents_s);
         if let Some(c) = cpu_of(swarm, Member::Router) {
             cpu_others.router_s = c;
+        }
+        if cpu_in_flight.is_none() {
+            if let Some(step) = heard.lock().unwrap().state.as_ref().map(|ws| ws.step) {
+                cpu_in_flight = Some((
+                    step,
+                    CpuTimes {
+                        world_s: world_cpu,
+                        launcher_s: cpu_seconds("self").unwrap_or(0.0),
+                        ..cpu_others
+                    },
+                ));
+            }
         }
         if !faults.is_empty() {
             let t = heard
