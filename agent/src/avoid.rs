@@ -140,11 +140,20 @@ fn wrap(a: f64) -> f64 {
     a
 }
 
+/// Horizontal distance. Not `f64::hypot`: it guards against overflow that cannot happen
+/// here (measurements are bounded by `skein_protocol::codec::MAX_MAGNITUDE`, 1e4 m) and costs
+/// several times a square root, once per neighbour per step: 4.6% of an agent's CPU with
+/// 99 neighbours (`perf`, BENCHMARKS.md).
+#[inline]
+fn planar(x: f64, y: f64) -> f64 {
+    (x * x + y * y).sqrt()
+}
+
 /// A neighbour's blocked heading interval `(bearing - half, bearing + half)` (open), if it
 /// is close enough to matter.
 fn blocked_interval(m: &Measurement, o: &AvoidOptions) -> Option<(f64, f64)> {
     let [x, y, z] = m.rel;
-    let rho = x.hypot(y);
+    let rho = planar(x, y);
     if rho >= o.activation || z.abs() >= o.vertical_reach() || rho < 1e-9 {
         // Far away, far above/below, or exactly above/below: every horizontal direction
         // moves away from it.
@@ -212,7 +221,7 @@ fn horizontal_exact(u: [f64; 3], seen: &[Measurement], o: &AvoidOptions) -> Avoi
 fn grid_blocked(h: [f64; 2], seen: &[Measurement], o: &AvoidOptions) -> bool {
     seen.iter().any(|m| {
         let [x, y, z] = m.rel;
-        let rho = x.hypot(y);
+        let rho = planar(x, y);
         if rho >= o.activation || z.abs() >= o.vertical_reach() {
             return false;
         }
@@ -221,7 +230,7 @@ fn grid_blocked(h: [f64; 2], seen: &[Measurement], o: &AvoidOptions) -> bool {
             return false;
         }
         let (mx, my) = (along * h[0] - x, along * h[1] - y);
-        mx.hypot(my) <= o.radius
+        planar(mx, my) <= o.radius
     })
 }
 
@@ -272,7 +281,7 @@ fn vertical_guard(vz: f64, seen: &[Measurement], o: &AvoidOptions) -> bool {
     }
     seen.iter().any(|m| {
         let [x, y, z] = m.rel;
-        x.hypot(y) < o.radius && z.abs() < o.vertical_reach() && vz * z > 0.0
+        planar(x, y) < o.radius && z.abs() < o.vertical_reach() && vz * z > 0.0
     })
 }
 

@@ -110,16 +110,17 @@ fn main() -> ExitCode {
         height: args.avoid_height,
         activation: args.avoid_activation,
     };
-    // The whole file once for the swarm size (other vehicles may be measured for
-    // avoidance), then only this agent's row is kept.
-    let swarm_size = match GainsFile::load(&args.gains) {
-        Ok(g) => g.agents.len() as u32,
+    // The whole file for the swarm size (other vehicles may be measured for avoidance),
+    // then only this agent's row is kept.
+    let file = match GainsFile::load(&args.gains) {
+        Ok(g) => g,
         Err(e) => {
             eprintln!("skein-agent: {e}");
             return ExitCode::from(2);
         }
     };
-    let (gains, row) = match GainsFile::load_row(&args.gains, args.id) {
+    let swarm_size = file.agents.len() as u32;
+    let (gains, row) = match file.into_row(&args.gains, args.id) {
         Ok(v) => v,
         Err(e) => {
             eprintln!("skein-agent: {e}");

@@ -70,18 +70,22 @@ impl GainsFile {
 
     /// Load the file and keep only agent `id`'s row (plus the shared scalars).
     pub fn load_row(path: &Path, id: u32) -> Result<(GainsFile, AgentGains), ConfigError> {
-        let mut g = GainsFile::load(path)?;
-        let pos = g.agents.iter().position(|a| a.id == id).ok_or_else(|| {
-            let ids: Vec<String> = g.agents.iter().map(|a| a.id.to_string()).collect();
+        GainsFile::load(path)?.into_row(path, id)
+    }
+
+    /// Keep only agent `id`'s row (plus the shared scalars); `path` names the file in errors.
+    pub fn into_row(mut self, path: &Path, id: u32) -> Result<(GainsFile, AgentGains), ConfigError> {
+        let pos = self.agents.iter().position(|a| a.id == id).ok_or_else(|| {
+            let ids: Vec<String> = self.agents.iter().map(|a| a.id.to_string()).collect();
             ConfigError::new(
                 path,
                 Some("agents"),
                 format!("agent id {id} is not in the gains file (ids: {})", ids.join(", ")),
             )
         })?;
-        let row = g.agents.swap_remove(pos);
-        g.agents.clear();
-        Ok((g, row))
+        let row = self.agents.swap_remove(pos);
+        self.agents.clear();
+        Ok((self, row))
     }
 
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
@@ -132,6 +136,7 @@ impl GainsFile {
         for (ai, agent) in self.agents.iter().enumerate() {
             let mut seen = BTreeSet::new();
             for (ni, nb) in agent.neighbors.iter().enumerate() {
+                // Formatted only for an error: a 100-agent file has 10,000 entries.
                 let field = |f: &str| format!("agents[{ai}].neighbors[{ni}].{f}");
                 if nb.id == agent.id {
                     return Err(ConfigError::new(
@@ -164,7 +169,9 @@ impl GainsFile {
                     ("distance", nb.distance),
                     ("dz", nb.dz),
                 ] {
-                    finite(path, &field(f), v)?;
+                    if !v.is_finite() {
+                        finite(path, &field(f), v)?;
+                    }
                 }
                 if nb.distance <= 0.0 {
                     return Err(ConfigError::new(

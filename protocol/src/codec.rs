@@ -111,15 +111,22 @@ impl Validate for Sensing {
                 self.neighbors.len()
             ));
         }
-        let mut ids = BTreeSet::new();
         for m in &self.neighbors {
             if m.id == self.agent {
                 return Err(format!("agent {} listed as its own neighbour", m.id));
             }
-            if !ids.insert(m.id) {
-                return Err(format!("neighbour {} listed twice", m.id));
-            }
             check_vec("relative position", &m.rel)?;
+        }
+        // Duplicates. This runs on every measurement, in the control step. The world
+        // lists graph neighbours in increasing id order, which proves there are none
+        // without allocating; any other order (vehicles added for avoidance come after the
+        // graph's neighbours) is sorted first.
+        if !self.neighbors.windows(2).all(|w| w[0].id < w[1].id) {
+            let mut ids: Vec<u32> = self.neighbors.iter().map(|m| m.id).collect();
+            ids.sort_unstable();
+            if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+                return Err(format!("neighbour {} listed twice", w[0]));
+            }
         }
         Ok(())
     }
@@ -258,6 +265,23 @@ mod tests {
         let mut buf = Vec::new();
         encode_into(&s, &mut buf);
         assert_eq!(buf, encode(&s));
+    }
+
+    #[test]
+    fn duplicate_neighbours_are_invalid_in_any_order() {
+        let with_ids = |ids: &[u32]| Sensing {
+            neighbors: ids.iter().map(|&id| Measurement { id, rel: [1.0; 3] }).collect(),
+            ..sensing()
+        };
+        for ids in [&[0u32, 1, 3][..], &[3, 0, 1], &[5, 1, 4, 0]] {
+            assert!(decode::<Sensing>(&encode(&with_ids(ids))).is_ok(), "{ids:?}");
+        }
+        for ids in [&[0u32, 1, 1][..], &[3, 1, 3], &[4, 0, 1, 5, 0]] {
+            match decode::<Sensing>(&encode(&with_ids(ids))) {
+                Err(DecodeError::Invalid(e)) => assert!(e.contains("listed twice"), "{ids:?}: {e}"),
+                other => panic!("{ids:?}: {other:?}"),
+            }
+        }
     }
 
     #[test]
