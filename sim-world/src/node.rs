@@ -377,7 +377,7 @@ impl WorldNode {
             let mut last_send = Instant::now();
             timers.publish += last_send - t_publish;
             if let Some(at) = scheduled {
-                lateness.phases(at, t_sense, last_send);
+                lateness.phases(self.world.step, at, t_sense, last_send);
             }
             // 2. Collect commands. Lock-step: until every live agent measured at step k
             // answered (or the deadline). Real time: whatever has arrived; the latest
@@ -543,7 +543,9 @@ impl WorldNode {
                 let missed = (0..n)
                     .filter(|&i| matches!(prev_expect[i], Some(s) if answered_seq[i].is_none_or(|a| a < s)))
                     .count();
-                lateness.missed(missed as u64);
+                if let Some(k) = prev_expect.iter().flatten().max() {
+                    lateness.missed(*k, missed as u64);
+                }
             }
             match &expect {
                 Some(e) => prev_expect.clone_from(e),

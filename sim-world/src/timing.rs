@@ -76,6 +76,26 @@ pub struct Lateness {
     pub skipped_ticks: u64,
     pub answered_late: u64,
     last_tick: Option<(u64, Instant)>,
+    /// Per recent tick: (step, wake-up, fan-out done), microseconds after the schedule.
+    phase_ring: [(u64, u32, u32); RING],
+    /// The first [`MAX_MISSED_TICKS`] ticks with missed steps, to tell a stall (every agent
+    /// missing one tick) from a steady overload.
+    missed_ticks: Vec<MissedTick>,
+}
+
+/// How many ticks with missed steps the report lists one by one.
+const MAX_MISSED_TICKS: usize = 32;
+
+/// One tick some agents missed.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MissedTick {
+    pub step: u64,
+    /// Agents whose command for `step` had not arrived when the next tick applied commands.
+    pub agents: u64,
+    /// The world's wake-up and the end of its fan-out for `step`, after the scheduled
+    /// tick (NaN when not known).
+    pub wake_ms: f64,
+    pub fanout_done_ms: f64,
 }
 
 impl Default for Lateness {
@@ -89,6 +109,8 @@ impl Default for Lateness {
             skipped_ticks: 0,
             answered_late: 0,
             last_tick: None,
+            phase_ring: [(u64::MAX, 0, 0); RING],
+            missed_ticks: Vec::new(),
         }
     }
 }
@@ -121,14 +143,27 @@ impl Lateness {
     }
 
     /// The tick scheduled at `at` woke the world at `woke`; its fan-out ended at `published`.
-    pub fn phases(&mut self, at: Instant, woke: Instant, published: Instant) {
+    pub fn phases(&mut self, k: u64, at: Instant, woke: Instant, published: Instant) {
         let us = |t: Instant| t.saturating_duration_since(at).as_micros().min(u32::MAX as u128) as u32;
-        self.wake_us.push(us(woke));
-        self.fanout_us.push(us(published));
+        let (w, f) = (us(woke), us(published));
+        self.wake_us.push(w);
+        self.fanout_us.push(f);
+        self.phase_ring[(k as usize) % RING] = (k, w, f);
     }
 
-    pub fn missed(&mut self, count: u64) {
+    /// `count` agents had no command for step `k` when the next tick applied commands.
+    pub fn missed(&mut self, k: u64, count: u64) {
         self.missed_steps += count;
+        if count > 0 && self.missed_ticks.len() < MAX_MISSED_TICKS {
+            let (step, w, f) = self.phase_ring[(k as usize) % RING];
+            let ms = |v: u32| if step == k { v as f64 / 1000.0 } else { f64::NAN };
+            self.missed_ticks.push(MissedTick {
+                step: k,
+                agents: count,
+                wake_ms: ms(w),
+                fanout_done_ms: ms(f),
+            });
+        }
     }
 
     pub fn report(&mut self) -> LatenessReport {
@@ -155,6 +190,7 @@ impl Lateness {
             missed_steps: self.missed_steps,
             skipped_ticks: self.skipped_ticks,
             answered_late: self.answered_late,
+            missed_ticks: self.missed_ticks.clone(),
         }
     }
 }
@@ -176,6 +212,8 @@ pub struct LatenessReport {
     pub skipped_ticks: u64,
     /// Commands that arrived after the tick that should have applied them.
     pub answered_late: u64,
+    /// The first ticks with missed steps, one by one.
+    pub missed_ticks: Vec<MissedTick>,
 }
 
 /// The contents of `timing.json`.
