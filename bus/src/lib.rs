@@ -152,8 +152,8 @@ impl BusArgs {
 /// Batches (of up to 64 KiB on TCP) in the real-time send queue of a process that fans
 /// measurements out: zenoh's most, against its default of 2. A world step of 100 agents
 /// with complete graphs is 100 measurements of 2.8 KB, 280 KB, and under load the send
-/// thread may not run until the world has pushed all of them: with 2 batches the last
-/// 60 agents' measurements were dropped on such steps (`skein bench`, BENCHMARKS.md).
+/// thread may not run until the world has pushed all of them: with 2 batches the
+/// measurements of agents 38-99 were dropped on such steps (`skein bench`, BENCHMARKS.md).
 pub const FANOUT_QUEUE_BATCHES: u32 = 16;
 
 /// Settings shared by clients and routers.
@@ -229,8 +229,8 @@ pub const ZENOH_RUNTIME_ENV: &str = "ZENOH_RUNTIME";
 /// per control step, in each of N processes sharing a few cores. Handing every runtime
 /// over to `app` (one worker) makes receive, callback and send one thread's work. On this
 /// project's 2-core machine that cut the CPU of a bare Zenoh client answering a 100-agent
-/// lock-step mission from 94 to 35 us per step, and raised the lock-step real-time factor
-/// at N = 100 from 0.88 to 1.39 (BENCHMARKS.md, "Zenoh's threads").
+/// lock-step mission from about 80 to 36 us per step, and raised the lock-step real-time
+/// factor at N = 100 from 1.0-1.2 to 1.6-1.7 (BENCHMARKS.md, the night run's A/B).
 ///
 /// A router keeps `tx` on its own thread: a message with congestion control *block*
 /// (lock-step sensing) waits in the router's receive path for room in a slow agent's

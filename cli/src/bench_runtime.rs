@@ -173,10 +173,10 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
             f(&t["phase_us"], "advance"),
         );
         println!(
-            "              CPU per step: {:.0} us per agent, world {:.0} us, router {:.0} us",
-            f(&t["cpu"], "agent_us_per_step"),
-            f(&t["cpu"], "world_us_per_step"),
-            f(&t["cpu"], "router_us_per_step"),
+            "              CPU per step: {} per agent, world {}, router {}",
+            us(&t["cpu"], "agent_us_per_step"),
+            us(&t["cpu"], "world_us_per_step"),
+            us(&t["cpu"], "router_us_per_step"),
         );
         lockstep.push((n, t));
     }
@@ -201,12 +201,12 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         late["skipped_ticks"]
     );
     println!(
-        "              wake-up p99 {:.2} ms, fan-out done p99 {:.2} ms after the tick; CPU per step: {:.0} us per agent, world {:.0} us, router {:.0} us",
+        "              wake-up p99 {:.2} ms, fan-out done p99 {:.2} ms after the tick; CPU per step: {} per agent, world {}, router {}",
         f(late, "wake_p99_ms"),
         f(late, "fanout_done_p99_ms"),
-        f(&realtime["cpu"], "agent_us_per_step"),
-        f(&realtime["cpu"], "world_us_per_step"),
-        f(&realtime["cpu"], "router_us_per_step"),
+        us(&realtime["cpu"], "agent_us_per_step"),
+        us(&realtime["cpu"], "world_us_per_step"),
+        us(&realtime["cpu"], "router_us_per_step"),
     );
     // 7: the floor. The largest lock-step and the real-time mission again, with every agent
     // replaced by a bare Zenoh client that only answers: what the bus alone costs here.
@@ -221,11 +221,11 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         knn,
     ))?;
     println!(
-        "  floor       N={floor_n:3} lock-step with bare reflex clients: RTF {:6.2}, CPU per step {:.0} us per client, world {:.0} us, router {:.0} us",
+        "  floor       N={floor_n:3} lock-step with bare reflex clients: RTF {:6.2}, CPU per step {} per client, world {}, router {}",
         f(&floor_lock, "real_time_factor"),
-        f(&floor_lock["cpu"], "agent_us_per_step"),
-        f(&floor_lock["cpu"], "world_us_per_step"),
-        f(&floor_lock["cpu"], "router_us_per_step"),
+        us(&floor_lock["cpu"], "agent_us_per_step"),
+        us(&floor_lock["cpu"], "world_us_per_step"),
+        us(&floor_lock["cpu"], "router_us_per_step"),
     );
     let floor_rt = rt.block_on(mission(
         &dir,
@@ -238,12 +238,12 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
     ))?;
     let floor_late = &floor_rt["lateness"];
     println!(
-        "  floor       N={rt_n:3} real time with bare reflex clients: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {}, CPU per step {:.0} us per client",
+        "  floor       N={rt_n:3} real time with bare reflex clients: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {}, CPU per step {} per client",
         f(floor_late, "p50_ms"),
         f(floor_late, "p99_ms"),
         f(floor_late, "max_ms"),
         floor_late["missed_steps"],
-        f(&floor_rt["cpu"], "agent_us_per_step"),
+        us(&floor_rt["cpu"], "agent_us_per_step"),
     );
     let load_after = loadavg();
 
@@ -264,7 +264,30 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         .map(|(n, t)| (n.to_string(), t["phase_us"].clone()))
         .collect();
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let targets = verdicts(&Measured {
+        rtt_ratio_p50: ratio(f(&agent_rtt, "p50_us"), f(&zenoh_rtt, "p50_us")),
+        rss_ratio: ratio(agent.rss_mb, bare.rss_mb),
+        rtf: lockstep
+            .iter()
+            .map(|(n, t)| (*n, f(t, "real_time_factor")))
+            .collect(),
+        realtime_n: rt_n,
+        p99_ms: f(late, "p99_ms"),
+        missed: late["missed_steps"].as_u64().unwrap_or(u64::MAX),
+        floor_p99_ms: f(floor_late, "p99_ms"),
+        floor_missed: floor_late["missed_steps"].as_u64().unwrap_or(u64::MAX),
+    });
+    println!("  targets (issue 8), this run:");
+    for t in &targets {
+        println!(
+            "    {:<46} {:>10}  {}",
+            t.target,
+            t.value,
+            if t.met { "met" } else { "missed" }
+        );
+    }
     let report = json!({
+        "targets": targets.iter().map(|t| json!({"target": t.target, "value": t.value, "met": t.met})).collect::<Vec<_>>(),
         "date_unix_s": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
         "quick": a.quick,
         "machine": { "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
@@ -317,6 +340,77 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         dir.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// What the targets are judged on.
+struct Measured {
+    rtt_ratio_p50: f64,
+    rss_ratio: f64,
+    /// (N, real-time factor) of each lock-step mission.
+    rtf: Vec<(usize, f64)>,
+    realtime_n: usize,
+    p99_ms: f64,
+    missed: u64,
+    floor_p99_ms: f64,
+    floor_missed: u64,
+}
+
+struct Verdict {
+    target: String,
+    value: String,
+    met: bool,
+}
+
+/// The issue's targets, for the sizes this run measured (a `--quick` run has no N = 100, so
+/// it judges fewer).
+fn verdicts(m: &Measured) -> Vec<Verdict> {
+    let mut v = vec![
+        Verdict {
+            target: "agent round trip p50 <= 1.2x bare Zenoh".into(),
+            value: format!("{:.2}x", m.rtt_ratio_p50),
+            met: m.rtt_ratio_p50 <= 1.2,
+        },
+        Verdict {
+            target: "idle agent RSS <= 1.2x bare client".into(),
+            value: format!("{:.2}x", m.rss_ratio),
+            met: m.rss_ratio <= 1.2,
+        },
+    ];
+    for (n, min) in [(5usize, 10.0), (100, 1.0)] {
+        if let Some(&(_, rtf)) = m.rtf.iter().find(|(k, _)| *k == n) {
+            v.push(Verdict {
+                target: format!("lock-step RTF >= {min} at N = {n}"),
+                value: format!("{rtf:.2}"),
+                met: rtf >= min,
+            });
+        }
+    }
+    if m.realtime_n == 100 {
+        v.push(Verdict {
+            target: "real time N = 100, 50 Hz: p99 lateness < 5 ms".into(),
+            value: format!("{:.1} ms", m.p99_ms),
+            met: m.p99_ms < 5.0,
+        });
+        v.push(Verdict {
+            target: "real time N = 100, 50 Hz: no missed steps".into(),
+            value: m.missed.to_string(),
+            met: m.missed == 0,
+        });
+        v.push(Verdict {
+            target: "(floor, for reference: p99 lateness; missed)".into(),
+            value: format!("{:.1} ms; {}", m.floor_p99_ms, m.floor_missed),
+            met: m.floor_p99_ms < 5.0 && m.floor_missed == 0,
+        });
+    }
+    v
+}
+
+/// A CPU time per step for the table: `n/a` where the mission used too little CPU for
+/// /proc's 10 ms clock (a `--quick` run).
+fn us(v: &Value, key: &str) -> String {
+    v[key]
+        .as_f64()
+        .map_or_else(|| "n/a".to_owned(), |x| format!("{x:.0} us"))
 }
 
 fn f(v: &Value, key: &str) -> f64 {
@@ -726,8 +820,12 @@ async fn mission(
     // 100 agents' gains and opening sessions is not a step's work) to the end.
     let total_steps = t["steps"].as_f64().unwrap_or(0.0);
     let end = outcome.cpu;
+    // A mission shorter than the launcher's 100 ms polling has no reading after the one in
+    // flight: then the whole mission it is.
     let (from_step, start) = match outcome.cpu_in_flight {
-        Some((k, c)) if (k as f64) < total_steps => (k as f64, c),
+        Some((k, c)) if (k as f64) < total_steps && end.agents_s > c.agents_s && end.world_s > c.world_s => {
+            (k as f64, c)
+        }
         _ => (
             0.0,
             skein_deploy::CpuTimes {
@@ -742,15 +840,17 @@ async fn mission(
     // The router is its own process; the launcher (a client that only watches) is
     // counted with it.
     let router_s = (end.router_s - start.router_s) + (end.launcher_s - start.launcher_s).max(0.0);
+    // /proc counts CPU in 10 ms ticks: below 0.1 s the figure would be mostly rounding.
+    let per_step = |secs: f64, count: f64| (secs >= 0.1).then(|| secs / count * 1e6);
     t["cpu"] = json!({
         "measured_steps": steps,
         "agents_s": agents_s,
         "world_s": world_s,
         "router_and_launcher_s": router_s,
         "startup_agents_s": start.agents_s,
-        "agent_us_per_step": agents_s / (steps * n as f64) * 1e6,
-        "world_us_per_step": world_s / steps * 1e6,
-        "router_us_per_step": router_s / steps * 1e6,
+        "agent_us_per_step": per_step(agents_s, steps * n as f64),
+        "world_us_per_step": per_step(world_s, steps),
+        "router_us_per_step": per_step(router_s, steps),
     });
     Ok(t)
 }

@@ -67,6 +67,22 @@ fn quick_bench_writes_every_key() {
     assert!(finite("floor_lockstep_rtf") > 0.0);
     assert!(v["floor_lockstep"]["steps"].as_u64().unwrap_or(0) > 10, "{v:#}");
     assert!(v["floor_realtime"]["steps"].as_u64().unwrap_or(0) > 10, "{v:#}");
+    // The verdicts: the quick run measured N = 5 in lock-step (and no N = 100), so the
+    // round-trip, RSS and N = 5 targets are judged, each from this run's own numbers.
+    let targets = v["targets"].as_array().expect("targets");
+    let judged: Vec<&str> = targets.iter().filter_map(|t| t["target"].as_str()).collect();
+    assert!(
+        judged.iter().any(|t| t.contains("RSS")) && judged.iter().any(|t| t.contains("N = 5")),
+        "{judged:?}"
+    );
+    assert!(!judged.iter().any(|t| t.contains("N = 100")), "{judged:?}");
+    let rss_met = targets
+        .iter()
+        .find(|t| t["target"].as_str().unwrap().contains("RSS"))
+        .unwrap()["met"]
+        .as_bool()
+        .expect("met is a boolean");
+    assert_eq!(rss_met, finite("agent_rss_mb") <= 1.2 * finite("bare_rss_mb"));
     let compute = v["compute_per_step"].as_array().expect("compute_per_step");
     assert!(compute.len() >= 3);
     for c in compute {
