@@ -232,6 +232,12 @@ pub const ZENOH_RUNTIME_ENV: &str = "ZENOH_RUNTIME";
 /// lock-step mission from about 80 to 36 us per step, and raised the lock-step real-time
 /// factor at N = 100 from 1.0-1.2 to 1.6-1.7 (BENCHMARKS.md, the night run's A/B).
 ///
+/// The price: in a client, subscriber callbacks run on the thread that also sends. A
+/// callback must never wait for room in a send queue (a publisher with congestion control
+/// *block*), or it waits for itself until zenoh closes the link. Skein's callbacks only
+/// copy into a queue, or (the agent) compute and publish with congestion control *drop*;
+/// every *block* publisher publishes from a task of its own.
+///
 /// A router keeps `tx` on its own thread: a message with congestion control *block*
 /// (lock-step sensing) waits in the router's receive path for room in a slow agent's
 /// queue, and only a sending thread other than that one can make the room.
