@@ -101,11 +101,7 @@ impl BusArgs {
     /// `SKEIN_ZENOH_PASSWORD` (environment, so they never show up in `ps`), else whatever
     /// the `--zenoh-config` file holds.
     pub async fn open(&self) -> Result<Session, BusError> {
-        let cfg = self.client_config()?;
-        zenoh::open(cfg).await.map_err(|e| BusError::Open {
-            endpoints: self.connect.join(","),
-            reason: e.to_string(),
-        })
+        self.open_with(self.client_config()?).await
     }
 
     /// Open a client session that publishes a burst of measurements every step (the
@@ -118,6 +114,10 @@ impl BusArgs {
             "transport/link/tx/queue/size/real_time",
             &FANOUT_QUEUE_BATCHES.to_string(),
         )?;
+        self.open_with(cfg).await
+    }
+
+    async fn open_with(&self, cfg: zenoh::Config) -> Result<Session, BusError> {
         zenoh::open(cfg).await.map_err(|e| BusError::Open {
             endpoints: self.connect.join(","),
             reason: e.to_string(),

@@ -107,12 +107,18 @@ pub(crate) fn read(file: &Path) -> Result<String, ConfigError> {
 
 /// Check that a number is finite, naming the field if not.
 pub(crate) fn finite(file: &Path, field: &str, v: f64) -> Result<f64, ConfigError> {
+    finite_at(file, v, || field.to_owned())
+}
+
+/// [`finite`] for entries of a list, whose field name (`points[17][2]`) is formatted only
+/// for an error: a 100-agent gains file has 10,000 neighbour entries of five numbers each.
+pub(crate) fn finite_at(file: &Path, v: f64, field: impl FnOnce() -> String) -> Result<f64, ConfigError> {
     if v.is_finite() {
         Ok(v)
     } else {
         Err(ConfigError::new(
             file,
-            Some(field),
+            Some(&field()),
             format!("must be a finite number, got {v}"),
         ))
     }

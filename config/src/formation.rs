@@ -16,7 +16,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::error::{finite, parse_toml, read, ConfigError};
+use crate::error::{finite, finite_at, parse_toml, read, ConfigError};
 
 /// How the sensing graph was specified.
 #[derive(Debug, Clone, PartialEq)]
@@ -240,7 +240,7 @@ impl Formation {
         }
         for (i, p) in points.iter().enumerate() {
             for (k, v) in p.iter().enumerate() {
-                finite(path, &format!("points[{i}][{k}]"), *v)?;
+                finite_at(path, *v, || format!("points[{i}][{k}]"))?;
             }
         }
         let size = points

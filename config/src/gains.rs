@@ -12,7 +12,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{finite, parse_json, read, ConfigError};
+use crate::error::{finite, finite_at, parse_json, read, ConfigError};
 
 pub const GAINS_FORMAT_VERSION: u32 = 1;
 
@@ -136,7 +136,6 @@ impl GainsFile {
         for (ai, agent) in self.agents.iter().enumerate() {
             let mut seen = BTreeSet::new();
             for (ni, nb) in agent.neighbors.iter().enumerate() {
-                // Formatted only for an error: a 100-agent file has 10,000 entries.
                 let field = |f: &str| format!("agents[{ai}].neighbors[{ni}].{f}");
                 if nb.id == agent.id {
                     return Err(ConfigError::new(
@@ -169,9 +168,7 @@ impl GainsFile {
                     ("distance", nb.distance),
                     ("dz", nb.dz),
                 ] {
-                    if !v.is_finite() {
-                        finite(path, &field(f), v)?;
-                    }
+                    finite_at(path, v, || field(f))?;
                 }
                 if nb.distance <= 0.0 {
                     return Err(ConfigError::new(

@@ -50,7 +50,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::error::{finite, parse_toml, read, ConfigError};
+use crate::error::{finite, finite_at, parse_toml, read, ConfigError};
 use crate::formation::Formation;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -965,7 +965,7 @@ impl Scenario {
                 }
                 for (i, q) in p.iter().enumerate() {
                     for k in 0..3 {
-                        finite(path, &format!("start.positions[{i}][{k}]"), q[k])?;
+                        finite_at(path, q[k], || format!("start.positions[{i}][{k}]"))?;
                     }
                     if q[2] < 0.0 {
                         return Err(ConfigError::new(
