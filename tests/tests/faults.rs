@@ -28,10 +28,9 @@ fn killed_agent_hovers_is_avoided_and_rejoins() {
         |t| t,
         "[[faults]]\nkind = \"kill_agent\"\nagent = 2\nat_s = 6.0\nrestart_after_s = 6.0\n",
     );
-    let rt = runtime();
     let m = Mission::start(&scenario, &dir.join("out"), "kill", &[]);
-    let rec = Recorder::new(&rt, &m, "kill");
     let s = m.finish(LIMIT);
+    let rec = Recorded::read(&dir.join("out"), "kill");
     assert_converged_safely(&s);
     let faults: Vec<String> = serde_json::from_value(s["faults"].clone()).unwrap();
     assert!(
@@ -57,10 +56,13 @@ fn killed_agent_hovers_is_avoided_and_rejoins() {
     // Dead: after the vehicle watchdog (0.5 s) vehicle 2 has no command and holds its
     // position horizontally (hovering, then landing straight down), while the others keep
     // flying.
-    let dead = rec.between(killed + 0.6, restarted - 0.1);
+    let (from, to) = (killed + 0.6, restarted - 0.1);
+    let dead = rec.between(from, to);
+    // The recording holds every step (50 Hz), or very nearly (the bus may drop a few).
+    let steps = ((to - from) * 50.0) as usize;
     assert!(
-        dead.len() > 10,
-        "recorded {} states while agent 2 was dead",
+        dead.len() * 100 >= steps * 98,
+        "recorded {} states of {steps} steps while agent 2 was dead",
         dead.len()
     );
     for w in &dead {
@@ -83,11 +85,12 @@ fn killed_agent_hovers_is_avoided_and_rejoins() {
         hovering_then_landed,
         "vehicle 2 never landed while its agent was dead"
     );
-    let first = &dead.first().unwrap().vehicles[2];
+    let first = dead.first().unwrap();
+    let v = &first.vehicles[2];
     assert!(
-        first.flags & vehicle_flags::LANDED == 0 && first.pos[2] > 0.2 && first.vel[2].abs() < 1e-9,
-        "vehicle 2 did not hover first: {:?}",
-        dead.first().unwrap().vehicles[2]
+        v.flags & vehicle_flags::LANDED == 0 && v.pos[2] > 0.2 && v.vel[2].abs() < 1e-9,
+        "vehicle 2 did not hover first (killed at {killed} s): at t={} s {v:?}",
+        first.t_ns as f64 * 1e-9
     );
     assert_eq!(s["watchdog_landings"], 1, "{s:#}");
     // Restarted: the vehicle takes off again and flies under its agent.
@@ -108,16 +111,15 @@ fn sensing_stall_stops_every_vehicle_then_flight_resumes() {
         |t| t,
         "[[faults]]\nkind = \"stall_sensing\"\nat_s = 4.0\nduration_s = 1.5\n",
     );
-    let rt = runtime();
     let m = Mission::start(&scenario, &dir.join("out"), "stall", &[]);
-    let rec = Recorder::new(&rt, &m, "stall");
     let s = m.finish(LIMIT);
+    let rec = Recorded::read(&dir.join("out"), "stall");
     assert_converged_safely(&s);
     // Within the 0.2 s staleness limit (plus the agent's 0.1 s watchdog period and a
     // command's trip) every agent commands zero, flagged STALE, and its vehicle stops.
     let stalled = rec.between(4.5, 5.5);
     assert!(
-        stalled.len() > 10,
+        stalled.len() >= 49,
         "recorded {} states during the stall",
         stalled.len()
     );

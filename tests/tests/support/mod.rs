@@ -1,6 +1,7 @@
 //! Shared by the safety and fault tests: scenarios written into a scratch directory, a
-//! mission launched as `skein run` on a known router port, and a recorder of the world's
-//! ground truth over a real Zenoh client session.
+//! mission launched as `skein run` on a known router port, the world's ground truth read
+//! back from the mission's own recording, and a live recorder over a real Zenoh client
+//! session for tests that must act while the mission runs.
 
 #![allow(dead_code)]
 
@@ -86,7 +87,48 @@ impl Mission {
     }
 }
 
-/// Every world state seen on the bus, in arrival order.
+/// The world's ground truth as the mission's observer recorded it (`OUT/recording.mcap`),
+/// in recording order. The launcher starts the observer and waits for it before the world
+/// runs, so the recording holds the mission from step 0; a [`Recorder`] joins a running
+/// mission, and a lock-step mission can be seconds of simulated time along by then.
+pub struct Recorded {
+    pub states: Vec<WorldState>,
+}
+
+impl Recorded {
+    /// Read `out/recording.mcap` of a finished mission (`skein run` exits only once its
+    /// observer has closed the recording).
+    pub fn read(out: &Path, swarm: &str) -> Recorded {
+        let path = out.join("recording.mcap");
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let topic = skein_protocol::Keys::new(swarm).unwrap().world_state();
+        let states = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+            .filter(|m| m.channel.topic == topic)
+            .map(|m| decode::<WorldState>(&m.data).expect("a recorded state decodes"))
+            .collect();
+        Recorded { states }
+    }
+
+    /// States with mission time in `[from_s, to_s)`.
+    pub fn between(&self, from_s: f64, to_s: f64) -> Vec<WorldState> {
+        in_window(&self.states, from_s, to_s)
+    }
+}
+
+fn in_window(states: &[WorldState], from_s: f64, to_s: f64) -> Vec<WorldState> {
+    states
+        .iter()
+        .filter(|w| {
+            let t = w.t_ns as f64 * 1e-9;
+            t >= from_s && t < to_s
+        })
+        .cloned()
+        .collect()
+}
+
+/// Every world state seen on the bus from when it subscribed, in arrival order.
 pub struct Recorder {
     pub session: zenoh::Session,
     pub states: Arc<Mutex<Vec<WorldState>>>,
@@ -136,16 +178,7 @@ impl Recorder {
 
     /// States with mission time in `[from_s, to_s)`.
     pub fn between(&self, from_s: f64, to_s: f64) -> Vec<WorldState> {
-        self.states
-            .lock()
-            .unwrap()
-            .iter()
-            .filter(|w| {
-                let t = w.t_ns as f64 * 1e-9;
-                t >= from_s && t < to_s
-            })
-            .cloned()
-            .collect()
+        in_window(&self.states.lock().unwrap(), from_s, to_s)
     }
 
     pub fn latest_t(&self) -> f64 {
