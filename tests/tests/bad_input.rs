@@ -9,7 +9,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use skein_bus::zenoh;
-use skein_protocol::{encode, CmdVel, Keys};
+use skein_protocol::{encode, CmdVel, Keys, Phase};
 use skein_tests::*;
 use support::*;
 use zenoh::Wait;
@@ -18,12 +18,19 @@ use zenoh::Wait;
 fn world_drops_and_counts_bad_commands_and_flies_on() {
     let _g = heavy();
     let dir = scratch("bad-commands");
-    let scenario = pyramid_scenario(&dir, |t| t, "");
+    // Lock-step runs the 30 s pyramid in under a second here, less than it takes to open
+    // the sessions below; 120 s of flight leaves the payloads several times that margin,
+    // and the check after sending says so if a machine is faster still.
+    let longer = |t: String| {
+        assert!(t.contains("duration_s = 30.0"), "{t}");
+        t.replace("duration_s = 30.0", "duration_s = 120.0")
+    };
+    let scenario = pyramid_scenario(&dir, longer, "");
     let rt = runtime();
-    // Without the recorder: it subscribes to the command keys too, and the publishers below
+    // Without the observer: it subscribes to the command keys too, and the publishers below
     // wait until *the world* listens (matching status), which must not be the observer.
     let m = Mission::start(&scenario, &dir.join("out"), "badcmd", &["--no-record"]);
-    let _rec = Recorder::new(&rt, &m, "badcmd");
+    let rec = Recorder::new(&rt, &m, "badcmd");
     let keys = Keys::new("badcmd").unwrap();
     let good = CmdVel {
         agent: 1,
@@ -71,6 +78,13 @@ fn world_drops_and_counts_bad_commands_and_flies_on() {
         );
         p.put(bytes).wait().unwrap();
     }
+    let flying = rec
+        .states
+        .lock()
+        .unwrap()
+        .last()
+        .is_none_or(|w| !matches!(w.phase, Phase::Landing | Phase::Done));
+    assert!(flying, "the mission was over before the last payload was sent");
     let s = m.finish(Duration::from_secs(120));
     assert_eq!(s["converged"], true, "{s:#}");
     assert_eq!(s["collisions"], 0);
