@@ -4,8 +4,9 @@
 //! `j`'s relative position in `u_i = sum_j A_ij q_j^i`; `distance` is `d*_ij` for the scale
 //! term and `dz` is `z*_j - z*_i` for Skein's vertical-offset term.
 //!
-//! An agent reads this file but keeps only its own row ([`GainsFile::load_row`]): that
-//! row is all the knowledge of the mission an onboard controller needs.
+//! An agent reads this file but keeps only its own row ([`GainsFile::into_row`], or
+//! [`GainsFile::load_row`] in one call): that row is all the knowledge of the mission an
+//! onboard controller needs.
 
 use std::collections::BTreeSet;
 use std::path::Path;

@@ -56,15 +56,7 @@ fn killed_agent_hovers_is_avoided_and_rejoins() {
     // Dead: after the vehicle watchdog (0.5 s) vehicle 2 has no command and holds its
     // position horizontally (hovering, then landing straight down), while the others keep
     // flying.
-    let (from, to) = (killed + 0.6, restarted - 0.1);
-    let dead = rec.between(from, to);
-    // The recording holds every step (50 Hz), or very nearly (the bus may drop a few).
-    let steps = ((to - from) * 50.0) as usize;
-    assert!(
-        dead.len() * 100 >= steps * 98,
-        "recorded {} states of {steps} steps while agent 2 was dead",
-        dead.len()
-    );
+    let dead = rec.dense_between(killed + 0.6, restarted - 0.1, "while agent 2 was dead");
     for w in &dead {
         let v = &w.vehicles[2];
         assert!(v.flags & vehicle_flags::NO_COMMAND != 0, "t={} {v:?}", w.t_ns);
@@ -117,12 +109,7 @@ fn sensing_stall_stops_every_vehicle_then_flight_resumes() {
     assert_converged_safely(&s);
     // Within the 0.2 s staleness limit (plus the agent's 0.1 s watchdog period and a
     // command's trip) every agent commands zero, flagged STALE, and its vehicle stops.
-    let stalled = rec.between(4.5, 5.5);
-    assert!(
-        stalled.len() >= 49,
-        "recorded {} states during the stall",
-        stalled.len()
-    );
+    let stalled = rec.dense_between(4.5, 5.5, "during the stall");
     for w in &stalled {
         for v in &w.vehicles {
             assert!(v.cmd_flags & cmd_flags::STALE != 0, "t={} {v:?}", w.t_ns);

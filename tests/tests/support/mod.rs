@@ -115,7 +115,24 @@ impl Recorded {
     pub fn between(&self, from_s: f64, to_s: f64) -> Vec<WorldState> {
         in_window(&self.states, from_s, to_s)
     }
+
+    /// [`between`](Self::between), asserting the window holds every step of the pyramid's
+    /// 50 Hz clock or very nearly (the bus may drop a few states): a test judging a window
+    /// must not judge a gap. `what` names the window in the failure.
+    pub fn dense_between(&self, from_s: f64, to_s: f64, what: &str) -> Vec<WorldState> {
+        let states = self.between(from_s, to_s);
+        let steps = ((to_s - from_s) * PYRAMID_RATE_HZ) as usize;
+        assert!(
+            states.len() * 100 >= steps * 98,
+            "recorded {} states of {steps} steps {what}",
+            states.len()
+        );
+        states
+    }
 }
+
+/// The control rate of `examples/pyramid/lockstep.toml`.
+const PYRAMID_RATE_HZ: f64 = 50.0;
 
 fn in_window(states: &[WorldState], from_s: f64, to_s: f64) -> Vec<WorldState> {
     states
