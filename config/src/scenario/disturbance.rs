@@ -1,0 +1,150 @@
+//! `[disturbance]`: wind and downwash, and test instruments that perturb each agent's
+//! command on the vehicle side.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::check::{fail, nonneg, opt_positive, positive};
+use crate::error::{finite, ConfigError};
+
+/// Wind: a constant air velocity plus seeded gusts (an Ornstein-Uhlenbeck process).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wind {
+    /// Mean air velocity, world frame (m/s).
+    #[serde(default)]
+    pub mean: [f64; 3],
+    /// Standard deviation of the gusts per axis (m/s).
+    #[serde(default)]
+    pub gust_std: f64,
+    /// Correlation time of the gusts (s).
+    #[serde(default = "d_gust_tau")]
+    pub gust_tau_s: f64,
+}
+
+/// Downwash: a vehicle below another is pushed down.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Downwash {
+    /// Peak downward force, as a fraction of the lower vehicle's weight.
+    #[serde(default = "d_dw_force")]
+    pub force_frac: f64,
+    /// Gaussian radius of the jet (m).
+    #[serde(default = "d_dw_radius")]
+    pub radius_m: f64,
+    /// The force fades linearly to zero this far below the upper vehicle (m).
+    #[serde(default = "d_dw_depth")]
+    pub depth_m: f64,
+}
+
+/// A positive, time-varying gain on u: `min + (max - min) (1 + sin(2 pi t / period)) / 2`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandScale {
+    pub min: f64,
+    pub max: f64,
+    pub period_s: f64,
+}
+
+/// Physical disturbances, and test instruments that perturb each agent's command u on the
+/// vehicle side (the agent never knows): they exist to check the paper's robustness claims.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Disturbance {
+    pub wind: Option<Wind>,
+    pub downwash: Option<Downwash>,
+    /// Rotate u about the agent's z axis by this angle (degrees).
+    pub command_rotation_deg: f64,
+    pub command_scale: Option<CommandScale>,
+    /// Clamp each axis of u to +-this (m/s): a saturation that changes u's direction.
+    pub command_axis_limit: Option<f64>,
+    /// Direct sensing: tilt every agent's frame by this angle (degrees) about a horizontal
+    /// axis of seeded random direction, for measurements and commands alike (a wrong
+    /// gravity estimate).
+    pub frame_tilt_deg: f64,
+    /// Rotate every agent's command u by this angle (degrees) about a horizontal axis of
+    /// seeded random direction, on the vehicle side only (measurements stay level): the
+    /// paper's model of a wrong gravity estimate, "a rotation of the control vector".
+    pub command_tilt_deg: f64,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawDisturbance {
+    #[serde(default)]
+    wind: Option<Wind>,
+    #[serde(default)]
+    downwash: Option<Downwash>,
+    #[serde(default)]
+    command_rotation_deg: f64,
+    #[serde(default)]
+    command_scale: Option<CommandScale>,
+    #[serde(default)]
+    command_axis_limit: Option<f64>,
+    #[serde(default)]
+    frame_tilt_deg: f64,
+    #[serde(default)]
+    command_tilt_deg: f64,
+}
+
+fn d_gust_tau() -> f64 {
+    1.0
+}
+fn d_dw_force() -> f64 {
+    0.3
+}
+fn d_dw_radius() -> f64 {
+    0.15
+}
+fn d_dw_depth() -> f64 {
+    1.0
+}
+
+impl RawDisturbance {
+    /// Check `[disturbance]` on its own; which vehicle model and sensing source each
+    /// disturbance needs is in `rules`.
+    pub(super) fn check(self, path: &Path) -> Result<Disturbance, ConfigError> {
+        let d = self;
+        if let Some(w) = &d.wind {
+            for k in 0..3 {
+                finite(path, "disturbance.wind.mean", w.mean[k])?;
+            }
+            nonneg(path, "disturbance.wind.gust_std", w.gust_std)?;
+            positive(path, "disturbance.wind.gust_tau_s", w.gust_tau_s)?;
+        }
+        if let Some(dw) = &d.downwash {
+            nonneg(path, "disturbance.downwash.force_frac", dw.force_frac)?;
+            positive(path, "disturbance.downwash.radius_m", dw.radius_m)?;
+            positive(path, "disturbance.downwash.depth_m", dw.depth_m)?;
+        }
+        finite(path, "disturbance.command_rotation_deg", d.command_rotation_deg)?;
+        if let Some(c) = &d.command_scale {
+            positive(path, "disturbance.command_scale.min", c.min)?;
+            positive(path, "disturbance.command_scale.period_s", c.period_s)?;
+            if positive(path, "disturbance.command_scale.max", c.max)? < c.min {
+                return fail(path, "disturbance.command_scale.max", "must be >= min");
+            }
+        }
+        let tilt = finite(path, "disturbance.frame_tilt_deg", d.frame_tilt_deg)?;
+        if !(0.0..90.0).contains(&tilt) {
+            return fail(path, "disturbance.frame_tilt_deg", "must be in [0, 90) degrees");
+        }
+        let command_tilt = finite(path, "disturbance.command_tilt_deg", d.command_tilt_deg)?;
+        if !(0.0..180.0).contains(&command_tilt) {
+            return fail(
+                path,
+                "disturbance.command_tilt_deg",
+                "must be in [0, 180) degrees",
+            );
+        }
+        Ok(Disturbance {
+            frame_tilt_deg: tilt,
+            command_tilt_deg: command_tilt,
+            command_axis_limit: opt_positive(path, "disturbance.command_axis_limit", d.command_axis_limit)?,
+            wind: d.wind,
+            downwash: d.downwash,
+            command_rotation_deg: d.command_rotation_deg,
+            command_scale: d.command_scale,
+        })
+    }
+}

@@ -1,0 +1,254 @@
+//! `[[faults]]`: scripted faults, in mission time (docs/SAFETY.md).
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::error::{finite, ConfigError};
+
+/// A scripted fault. Times are mission (simulated) seconds from the start of the world.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Fault {
+    /// Kill agent `agent`'s process (SIGKILL); start it again `restart_after_s` later.
+    KillAgent {
+        agent: u32,
+        at_s: f64,
+        restart_after_s: Option<f64>,
+    },
+    /// Stop the Zenoh router for `down_s` wall-clock seconds, then start it again.
+    RestartRouter { at_s: f64, down_s: f64 },
+    /// The sensing service publishes nothing for `duration_s`.
+    StallSensing { at_s: f64, duration_s: f64 },
+    /// Each measurement is dropped with `probability` (seeded), for `agents` (all if empty),
+    /// from `at_s` for `duration_s` (to the end if absent).
+    DropSensing {
+        probability: f64,
+        agents: Vec<u32>,
+        at_s: f64,
+        duration_s: Option<f64>,
+    },
+    /// Measurements reach agents `latency_s` late (whole steps), from `at_s`.
+    DelaySensing {
+        latency_s: f64,
+        at_s: f64,
+        duration_s: Option<f64>,
+    },
+    /// The operator's land or emergency stop, at `at_s`.
+    Operator { action: OperatorFault, at_s: f64 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OperatorFault {
+    Land,
+    EmergencyStop,
+}
+
+impl Fault {
+    pub fn at_s(&self) -> f64 {
+        match self {
+            Fault::KillAgent { at_s, .. }
+            | Fault::RestartRouter { at_s, .. }
+            | Fault::StallSensing { at_s, .. }
+            | Fault::DropSensing { at_s, .. }
+            | Fault::DelaySensing { at_s, .. }
+            | Fault::Operator { at_s, .. } => *at_s,
+        }
+    }
+
+    /// Carried out by the launcher (processes, router, the operator's messages) rather
+    /// than inside the world.
+    pub fn is_process_fault(&self) -> bool {
+        matches!(
+            self,
+            Fault::KillAgent { .. } | Fault::RestartRouter { .. } | Fault::Operator { .. }
+        )
+    }
+
+    /// One line, for logs and the summary.
+    pub fn describe(&self) -> String {
+        match self {
+            Fault::KillAgent {
+                agent,
+                at_s,
+                restart_after_s,
+            } => match restart_after_s {
+                Some(r) => format!("kill_agent {agent} at {at_s} s, restart after {r} s"),
+                None => format!("kill_agent {agent} at {at_s} s"),
+            },
+            Fault::RestartRouter { at_s, down_s } => format!("restart_router at {at_s} s, down {down_s} s"),
+            Fault::StallSensing { at_s, duration_s } => {
+                format!("stall_sensing at {at_s} s for {duration_s} s")
+            }
+            Fault::DropSensing {
+                probability,
+                agents,
+                at_s,
+                duration_s,
+            } => format!(
+                "drop_sensing p={probability} agents={} from {at_s} s{}",
+                if agents.is_empty() {
+                    "all".to_owned()
+                } else {
+                    format!("{agents:?}")
+                },
+                duration_s.map_or(String::new(), |d| format!(" for {d} s"))
+            ),
+            Fault::DelaySensing {
+                latency_s,
+                at_s,
+                duration_s,
+            } => format!(
+                "delay_sensing {latency_s} s from {at_s} s{}",
+                duration_s.map_or(String::new(), |d| format!(" for {d} s"))
+            ),
+            Fault::Operator { action, at_s } => format!("operator {action:?} at {at_s} s"),
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawFault {
+    kind: String,
+    #[serde(default)]
+    agent: Option<u32>,
+    #[serde(default)]
+    agents: Vec<u32>,
+    at_s: f64,
+    #[serde(default)]
+    restart_after_s: Option<f64>,
+    #[serde(default)]
+    down_s: Option<f64>,
+    #[serde(default)]
+    duration_s: Option<f64>,
+    #[serde(default)]
+    probability: Option<f64>,
+    #[serde(default)]
+    latency_s: Option<f64>,
+    #[serde(default)]
+    action: Option<OperatorFault>,
+}
+
+/// Check every `[[faults]]` entry, in the order written.
+pub(super) fn check(path: &Path, raw: Vec<RawFault>) -> Result<Vec<Fault>, ConfigError> {
+    let mut faults = Vec::with_capacity(raw.len());
+    for (k, f) in raw.into_iter().enumerate() {
+        faults.push(fault(path, k, f)?);
+    }
+    Ok(faults)
+}
+
+/// Check one `[[faults]]` entry: the fields its kind needs, and nothing else. That the
+/// agents it names are in the formation is `rules::fault_agents_in_formation`.
+fn fault(path: &Path, k: usize, f: RawFault) -> Result<Fault, ConfigError> {
+    let field = |name: &str| format!("faults[{k}].{name}");
+    let err = |name: &str, msg: String| ConfigError::new(path, Some(&field(name)), msg);
+    let nonneg = |name: &str, v: f64| -> Result<f64, ConfigError> {
+        let v = finite(path, &field(name), v)?;
+        if v < 0.0 {
+            return Err(err(name, format!("must be >= 0, got {v}")));
+        }
+        Ok(v)
+    };
+    let positive = |name: &str, v: f64| -> Result<f64, ConfigError> {
+        let v = finite(path, &field(name), v)?;
+        if v <= 0.0 {
+            return Err(err(name, format!("must be positive, got {v}")));
+        }
+        Ok(v)
+    };
+    let required = |name: &str, v: Option<f64>| -> Result<f64, ConfigError> {
+        v.ok_or_else(|| err(name, format!("is required for kind \"{}\"", f.kind)))
+    };
+    // Fields a kind does not use are an error, never silently ignored.
+    let only = |allowed: &[&str]| -> Result<(), ConfigError> {
+        let given = [
+            ("agent", f.agent.is_some()),
+            ("agents", !f.agents.is_empty()),
+            ("restart_after_s", f.restart_after_s.is_some()),
+            ("down_s", f.down_s.is_some()),
+            ("duration_s", f.duration_s.is_some()),
+            ("probability", f.probability.is_some()),
+            ("latency_s", f.latency_s.is_some()),
+            ("action", f.action.is_some()),
+        ];
+        for (name, present) in given {
+            if present && !allowed.contains(&name) {
+                return Err(err(name, format!("is not used by kind \"{}\"", f.kind)));
+            }
+        }
+        Ok(())
+    };
+    let at_s = nonneg("at_s", f.at_s)?;
+    let opt_duration = |v: Option<f64>| -> Result<Option<f64>, ConfigError> {
+        v.map(|d| positive("duration_s", d)).transpose()
+    };
+    Ok(match f.kind.as_str() {
+        "kill_agent" => {
+            only(&["agent", "restart_after_s"])?;
+            let agent = f.agent.ok_or_else(|| err("agent", "is required for kind \"kill_agent\"".into()))?;
+            Fault::KillAgent {
+                agent,
+                at_s,
+                restart_after_s: f.restart_after_s.map(|r| positive("restart_after_s", r)).transpose()?,
+            }
+        }
+        "restart_router" => {
+            only(&["down_s"])?;
+            Fault::RestartRouter {
+                at_s,
+                down_s: positive("down_s", f.down_s.unwrap_or(2.0))?,
+            }
+        }
+        "stall_sensing" => {
+            only(&["duration_s"])?;
+            Fault::StallSensing {
+                at_s,
+                duration_s: positive("duration_s", required("duration_s", f.duration_s)?)?,
+            }
+        }
+        "drop_sensing" => {
+            only(&["probability", "agents", "duration_s"])?;
+            let p = finite(path, &field("probability"), required("probability", f.probability)?)?;
+            if !(0.0..=1.0).contains(&p) {
+                return Err(err("probability", format!("must be within [0, 1], got {p}")));
+            }
+            Fault::DropSensing {
+                probability: p,
+                agents: f.agents.clone(),
+                at_s,
+                duration_s: opt_duration(f.duration_s)?,
+            }
+        }
+        "delay_sensing" => {
+            only(&["latency_s", "duration_s"])?;
+            let l = positive("latency_s", required("latency_s", f.latency_s)?)?;
+            if l > 10.0 {
+                return Err(err("latency_s", format!("must be at most 10 s, got {l}")));
+            }
+            Fault::DelaySensing {
+                latency_s: l,
+                at_s,
+                duration_s: opt_duration(f.duration_s)?,
+            }
+        }
+        "operator" => {
+            only(&["action"])?;
+            Fault::Operator {
+                action: f
+                    .action
+                    .ok_or_else(|| err("action", "is required (\"land\" or \"emergency_stop\")".into()))?,
+                at_s,
+            }
+        }
+        other => {
+            return Err(err(
+                "kind",
+                format!(
+                    "unknown fault kind \"{other}\" (kill_agent, restart_router, stall_sensing, drop_sensing, delay_sensing, operator)"
+                ),
+            ))
+        }
+    })
+}

@@ -1,0 +1,153 @@
+//! `[sensing]`: what each agent measures of its neighbours, and where the measurements come
+//! from.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::check::{fail, nonneg, opt_positive, positive, probability};
+use crate::error::{finite, ConfigError};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Yaw {
+    /// Each agent's frame gets a yaw drawn from the scenario seed.
+    Random,
+    /// The same yaw (degrees) for every agent.
+    Fixed(f64),
+}
+
+/// Where measurements come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensingSource {
+    /// The world computes each agent's relative measurements itself.
+    Direct,
+    /// The world only publishes motion-capture frames (a fake Vicon); the separate
+    /// `skein-sensing` process turns them into measurements.
+    Vicon,
+}
+
+/// Which frame an agent's measurements (and so its commands) are expressed in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensingFrame {
+    /// z along true vertical, x along the vehicle's heading.
+    Level,
+    /// The vehicle's body frame: tilts with its attitude (the authors' Vicon body axes).
+    Body,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sensing {
+    /// Direct source: Gaussian noise on each relative position, per axis (m).
+    pub noise_std: f64,
+    pub yaw: Yaw,
+    pub source: SensingSource,
+    pub frame: SensingFrame,
+    /// Direct source: delay between taking a measurement and delivering it (s).
+    pub latency_s: f64,
+    /// Measurements per second per agent; `None`: one per world step.
+    pub rate_hz: Option<f64>,
+    /// Probability that a neighbour is left out of one measurement.
+    pub dropout: f64,
+    /// Neighbours farther than this are not measured (the graph varies in time).
+    pub range_m: Option<f64>,
+    /// Vicon source: a body whose last good pose is older than this is stale (s).
+    pub stale_after_s: f64,
+    /// Vicon source: a pose implying a faster jump than this (m/s) is an outlier.
+    pub max_jump_speed: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawYaw {
+    Name(String),
+    Degrees(f64),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSensing {
+    #[serde(default)]
+    noise_std: f64,
+    #[serde(default = "d_yaw")]
+    yaw: RawYaw,
+    #[serde(default = "d_source")]
+    source: SensingSource,
+    #[serde(default = "d_frame")]
+    frame: SensingFrame,
+    #[serde(default)]
+    latency_s: f64,
+    #[serde(default)]
+    rate_hz: Option<f64>,
+    #[serde(default)]
+    dropout: f64,
+    #[serde(default)]
+    range_m: Option<f64>,
+    #[serde(default = "d_stale_body")]
+    stale_after_s: f64,
+    #[serde(default = "d_jump")]
+    max_jump_speed: f64,
+}
+
+impl Default for RawSensing {
+    fn default() -> Self {
+        RawSensing {
+            noise_std: 0.0,
+            yaw: d_yaw(),
+            source: d_source(),
+            frame: d_frame(),
+            latency_s: 0.0,
+            rate_hz: None,
+            dropout: 0.0,
+            range_m: None,
+            stale_after_s: d_stale_body(),
+            max_jump_speed: d_jump(),
+        }
+    }
+}
+
+fn d_yaw() -> RawYaw {
+    RawYaw::Name("random".into())
+}
+fn d_source() -> SensingSource {
+    SensingSource::Direct
+}
+fn d_frame() -> SensingFrame {
+    SensingFrame::Level
+}
+fn d_stale_body() -> f64 {
+    0.1
+}
+fn d_jump() -> f64 {
+    5.0
+}
+
+impl RawSensing {
+    /// Check `[sensing]` on its own; what the Vicon source forbids is in `rules`.
+    pub(super) fn check(self, path: &Path) -> Result<Sensing, ConfigError> {
+        let yaw = match &self.yaw {
+            RawYaw::Name(s) if s == "random" => Yaw::Random,
+            RawYaw::Name(s) => {
+                return fail(
+                    path,
+                    "sensing.yaw",
+                    format!("expected \"random\" or a number of degrees, got \"{s}\""),
+                )
+            }
+            RawYaw::Degrees(d) => Yaw::Fixed(finite(path, "sensing.yaw", *d)?),
+        };
+        Ok(Sensing {
+            noise_std: nonneg(path, "sensing.noise_std", self.noise_std)?,
+            yaw,
+            source: self.source,
+            frame: self.frame,
+            latency_s: nonneg(path, "sensing.latency_s", self.latency_s)?,
+            rate_hz: opt_positive(path, "sensing.rate_hz", self.rate_hz)?,
+            dropout: probability(path, "sensing.dropout", self.dropout)?,
+            range_m: opt_positive(path, "sensing.range_m", self.range_m)?,
+            stale_after_s: positive(path, "sensing.stale_after_s", self.stale_after_s)?,
+            max_jump_speed: positive(path, "sensing.max_jump_speed", self.max_jump_speed)?,
+        })
+    }
+}
