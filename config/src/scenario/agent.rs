@@ -49,3 +49,37 @@ impl RawAgent {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{base_with, fails, fails_at, parses, BASE};
+    use super::*;
+
+    #[test]
+    fn explicit_and_default_agent_options_parse() {
+        assert_eq!(
+            parses(BASE).agent,
+            AgentOptions {
+                vertical_term: true,
+                stale_after_s: 0.2,
+            }
+        );
+        assert_eq!(
+            parses(&base_with("agent", "vertical_term=false\nstale_after_s=0.5")).agent,
+            AgentOptions {
+                vertical_term: false,
+                stale_after_s: 0.5,
+            }
+        );
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        fails(
+            &base_with("agent", "stale_after_s=0"),
+            "agent.stale_after_s",
+            "must be positive, got 0",
+        );
+        fails_at(&base_with("agent", "vertical_term=1"), "agent.vertical_term");
+    }
+}

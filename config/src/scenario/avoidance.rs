@@ -124,3 +124,92 @@ impl RawAvoidance {
         Ok(avoidance)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, base_with, fails, fails_at, parses};
+    use super::*;
+
+    #[test]
+    fn explicit_avoidance_parses() {
+        let a = parses(&base_with(
+            "avoidance",
+            "enabled=false\nmode='grid'\nradius=0.3\nheight=0.8\nactivation=0.3\nheadings=36\ngridlock_after_s=2",
+        ))
+        .avoidance;
+        assert_eq!(
+            a,
+            Avoidance {
+                enabled: false,
+                mode: AvoidanceMode::Grid,
+                radius: 0.3,
+                height: 0.8,
+                activation: 0.3,
+                headings: 36,
+                gridlock_after_s: 2.0,
+            }
+        );
+        assert_eq!(
+            parses(&base_with("avoidance", "")).avoidance.gridlock_after_s,
+            5.0
+        );
+        assert_eq!(
+            [
+                AvoidanceMode::Cylinder,
+                AvoidanceMode::Grid,
+                AvoidanceMode::Sphere
+            ]
+            .map(AvoidanceMode::name),
+            ["cylinder", "grid", "sphere"]
+        );
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let a = |line: &str| base_with("avoidance", line);
+        all_fail(&[
+            (a("radius=0"), "avoidance.radius", "must be positive, got 0"),
+            (
+                a("height=inf"),
+                "avoidance.height",
+                "must be a finite number, got inf",
+            ),
+            (
+                a("activation=-1"),
+                "avoidance.activation",
+                "must be positive, got -1",
+            ),
+            (
+                a("gridlock_after_s=0"),
+                "avoidance.gridlock_after_s",
+                "must be positive, got 0",
+            ),
+            (
+                a("headings=0"),
+                "avoidance.headings",
+                "must be between 1 and 100000",
+            ),
+            (
+                a("headings=100001"),
+                "avoidance.headings",
+                "must be between 1 and 100000",
+            ),
+        ]);
+        parses(&a("headings=100000"));
+        fails_at(&a("mode='wall'"), "avoidance.mode");
+        fails_at(&a("enabled='yes'"), "avoidance.enabled");
+        fails_at(&a("headings=-1"), "avoidance.headings");
+    }
+
+    /// Within the section, but relating two of its fields: activation >= radius. The
+    /// default activation (0.55) is below a radius of 0.6, so only this rule is broken.
+    #[test]
+    fn activation_must_reach_the_radius() {
+        fails(
+            &base_with("avoidance", "radius=0.6"),
+            "avoidance.activation",
+            "must be at least avoidance.radius (0.6), got 0.55",
+        );
+        parses(&base_with("avoidance", "radius=0.6\nactivation=0.6"));
+    }
+}

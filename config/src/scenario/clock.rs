@@ -69,3 +69,48 @@ impl RawClock {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, base_with, fails_at, parses, BASE};
+    use super::*;
+
+    #[test]
+    fn explicit_and_default_clock_parse() {
+        assert_eq!(
+            parses(BASE).clock,
+            Clock {
+                mode: ClockMode::Lockstep,
+                rate_hz: 50.0,
+                step_timeout_s: 1.0,
+            }
+        );
+        assert_eq!(
+            parses(&base_with(
+                "clock",
+                "mode='realtime'\nrate_hz=1000\nstep_timeout_s=0.5"
+            ))
+            .clock,
+            Clock {
+                mode: ClockMode::Realtime,
+                rate_hz: 1000.0,
+                step_timeout_s: 0.5,
+            }
+        );
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let c = |line: &str| base_with("clock", line);
+        all_fail(&[
+            (c("rate_hz=0"), "clock.rate_hz", "must be positive, got 0"),
+            (c("rate_hz=1001"), "clock.rate_hz", "must be at most 1000 Hz"),
+            (
+                c("step_timeout_s=-1"),
+                "clock.step_timeout_s",
+                "must be positive, got -1",
+            ),
+        ]);
+        fails_at(&c("mode='fast'"), "clock.mode");
+    }
+}

@@ -148,3 +148,132 @@ impl RawDisturbance {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, fails_at, parses, with, BASE};
+    use super::*;
+
+    /// A scenario whose vehicle feels forces, with `lines` in `[disturbance]`.
+    fn dist(lines: &str) -> String {
+        with(
+            &with(BASE, "vehicle", "model='first-order'"),
+            "disturbance",
+            lines,
+        )
+    }
+
+    #[test]
+    fn explicit_and_default_disturbance_parse() {
+        assert_eq!(parses(BASE).disturbance, Disturbance::default());
+        let d = parses(&dist(
+            "wind={mean=[1,0,0]}\ndownwash={}\ncommand_rotation_deg=-30\n\
+             command_scale={min=0.5,max=2,period_s=10}\ncommand_axis_limit=0.3\n\
+             frame_tilt_deg=5\ncommand_tilt_deg=120",
+        ))
+        .disturbance;
+        assert_eq!(
+            d,
+            Disturbance {
+                wind: Some(Wind {
+                    mean: [1.0, 0.0, 0.0],
+                    gust_std: 0.0,
+                    gust_tau_s: 1.0,
+                }),
+                downwash: Some(Downwash {
+                    force_frac: 0.3,
+                    radius_m: 0.15,
+                    depth_m: 1.0,
+                }),
+                command_rotation_deg: -30.0,
+                command_scale: Some(CommandScale {
+                    min: 0.5,
+                    max: 2.0,
+                    period_s: 10.0,
+                }),
+                command_axis_limit: Some(0.3),
+                frame_tilt_deg: 5.0,
+                command_tilt_deg: 120.0,
+            }
+        );
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        all_fail(&[
+            (
+                dist("wind={mean=[0,nan,0]}"),
+                "disturbance.wind.mean",
+                "must be a finite number, got NaN",
+            ),
+            (
+                dist("wind={gust_std=-1}"),
+                "disturbance.wind.gust_std",
+                "must be >= 0, got -1",
+            ),
+            (
+                dist("wind={gust_tau_s=0}"),
+                "disturbance.wind.gust_tau_s",
+                "must be positive, got 0",
+            ),
+            (
+                dist("downwash={force_frac=-0.1}"),
+                "disturbance.downwash.force_frac",
+                "must be >= 0, got -0.1",
+            ),
+            (
+                dist("downwash={radius_m=0}"),
+                "disturbance.downwash.radius_m",
+                "must be positive, got 0",
+            ),
+            (
+                dist("downwash={depth_m=-1}"),
+                "disturbance.downwash.depth_m",
+                "must be positive, got -1",
+            ),
+            (
+                dist("command_rotation_deg=inf"),
+                "disturbance.command_rotation_deg",
+                "must be a finite number, got inf",
+            ),
+            (
+                dist("command_scale={min=0,max=1,period_s=1}"),
+                "disturbance.command_scale.min",
+                "must be positive, got 0",
+            ),
+            (
+                dist("command_scale={min=1,max=2,period_s=0}"),
+                "disturbance.command_scale.period_s",
+                "must be positive, got 0",
+            ),
+            (
+                dist("command_scale={min=1,max=0.5,period_s=1}"),
+                "disturbance.command_scale.max",
+                "must be >= min",
+            ),
+            (
+                dist("command_axis_limit=0"),
+                "disturbance.command_axis_limit",
+                "must be positive, got 0",
+            ),
+            (
+                dist("frame_tilt_deg=90"),
+                "disturbance.frame_tilt_deg",
+                "must be in [0, 90) degrees",
+            ),
+            (
+                dist("frame_tilt_deg=-1"),
+                "disturbance.frame_tilt_deg",
+                "must be in [0, 90) degrees",
+            ),
+            (
+                dist("command_tilt_deg=180"),
+                "disturbance.command_tilt_deg",
+                "must be in [0, 180) degrees",
+            ),
+        ]);
+        fails_at(&dist("command_scale={min=1,max=2}"), "disturbance.command_scale");
+        fails_at(&dist("wind={speed=3}"), "disturbance.wind.speed");
+        fails_at(&dist("rain=1"), "disturbance.rain");
+    }
+}

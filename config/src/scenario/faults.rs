@@ -252,3 +252,204 @@ fn fault(path: &Path, k: usize, f: RawFault) -> Result<Fault, ConfigError> {
         }
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, fails_at, parses, BASE};
+    use super::*;
+
+    fn with_faults(entries: &[&str]) -> String {
+        let mut text = BASE.to_owned();
+        for e in entries {
+            text.push_str("[[faults]]\n");
+            text.push_str(e);
+            text.push('\n');
+        }
+        text
+    }
+
+    #[test]
+    fn every_kind_parses_in_order() {
+        let s = parses(&with_faults(&[
+            "kind='kill_agent'\nagent=2\nat_s=20\nrestart_after_s=10",
+            "kind='kill_agent'\nagent=3\nat_s=1",
+            "kind='restart_router'\nat_s=16",
+            "kind='stall_sensing'\nat_s=4\nduration_s=1.5",
+            "kind='drop_sensing'\nprobability=0.2\nagents=[1,3]\nat_s=0\nduration_s=5",
+            "kind='delay_sensing'\nlatency_s=0.1\nat_s=2",
+            "kind='operator'\naction='land'\nat_s=30",
+        ]));
+        assert_eq!(
+            s.faults,
+            vec![
+                Fault::KillAgent {
+                    agent: 2,
+                    at_s: 20.0,
+                    restart_after_s: Some(10.0)
+                },
+                Fault::KillAgent {
+                    agent: 3,
+                    at_s: 1.0,
+                    restart_after_s: None
+                },
+                // down_s defaults to 2 s.
+                Fault::RestartRouter {
+                    at_s: 16.0,
+                    down_s: 2.0
+                },
+                Fault::StallSensing {
+                    at_s: 4.0,
+                    duration_s: 1.5
+                },
+                Fault::DropSensing {
+                    probability: 0.2,
+                    agents: vec![1, 3],
+                    at_s: 0.0,
+                    duration_s: Some(5.0)
+                },
+                Fault::DelaySensing {
+                    latency_s: 0.1,
+                    at_s: 2.0,
+                    duration_s: None
+                },
+                Fault::Operator {
+                    action: OperatorFault::Land,
+                    at_s: 30.0
+                },
+            ]
+        );
+        let at: Vec<f64> = s.faults.iter().map(Fault::at_s).collect();
+        assert_eq!(at, [20.0, 1.0, 16.0, 4.0, 0.0, 2.0, 30.0]);
+        let process: Vec<bool> = s.faults.iter().map(Fault::is_process_fault).collect();
+        assert_eq!(process, [true, true, true, false, false, false, true]);
+        let described: Vec<String> = s.faults.iter().map(Fault::describe).collect();
+        assert_eq!(
+            described,
+            [
+                "kill_agent 2 at 20 s, restart after 10 s",
+                "kill_agent 3 at 1 s",
+                "restart_router at 16 s, down 2 s",
+                "stall_sensing at 4 s for 1.5 s",
+                "drop_sensing p=0.2 agents=[1, 3] from 0 s for 5 s",
+                "delay_sensing 0.1 s from 2 s",
+                "operator Land at 30 s",
+            ]
+        );
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let one = |e: &str| with_faults(&[e]);
+        all_fail(&[
+            (
+                one("kind='meteor'\nat_s=1"),
+                "faults[0].kind",
+                "unknown fault kind \"meteor\" (kill_agent, restart_router, stall_sensing, drop_sensing, delay_sensing, operator)",
+            ),
+            (
+                one("kind='restart_router'\nat_s=-1"),
+                "faults[0].at_s",
+                "must be >= 0, got -1",
+            ),
+            (
+                one("kind='kill_agent'\nat_s=1"),
+                "faults[0].agent",
+                "is required for kind \"kill_agent\"",
+            ),
+            (
+                one("kind='kill_agent'\nagent=1\nat_s=1\nrestart_after_s=0"),
+                "faults[0].restart_after_s",
+                "must be positive, got 0",
+            ),
+            (
+                one("kind='restart_router'\nat_s=1\ndown_s=-1"),
+                "faults[0].down_s",
+                "must be positive, got -1",
+            ),
+            (
+                one("kind='stall_sensing'\nat_s=1"),
+                "faults[0].duration_s",
+                "is required for kind \"stall_sensing\"",
+            ),
+            (
+                one("kind='stall_sensing'\nat_s=1\nduration_s=0"),
+                "faults[0].duration_s",
+                "must be positive, got 0",
+            ),
+            (
+                one("kind='drop_sensing'\nat_s=1"),
+                "faults[0].probability",
+                "is required for kind \"drop_sensing\"",
+            ),
+            (
+                one("kind='drop_sensing'\nat_s=1\nprobability=1.5"),
+                "faults[0].probability",
+                "must be within [0, 1], got 1.5",
+            ),
+            (
+                one("kind='drop_sensing'\nat_s=1\nprobability=nan"),
+                "faults[0].probability",
+                "must be a finite number, got NaN",
+            ),
+            (
+                one("kind='drop_sensing'\nat_s=1\nprobability=0.5\nduration_s=-1"),
+                "faults[0].duration_s",
+                "must be positive, got -1",
+            ),
+            (
+                one("kind='delay_sensing'\nat_s=1"),
+                "faults[0].latency_s",
+                "is required for kind \"delay_sensing\"",
+            ),
+            (
+                one("kind='delay_sensing'\nat_s=1\nlatency_s=11"),
+                "faults[0].latency_s",
+                "must be at most 10 s, got 11",
+            ),
+            (
+                one("kind='delay_sensing'\nat_s=1\nlatency_s=0"),
+                "faults[0].latency_s",
+                "must be positive, got 0",
+            ),
+            (
+                one("kind='operator'\nat_s=1"),
+                "faults[0].action",
+                "is required (\"land\" or \"emergency_stop\")",
+            ),
+            // A second entry is named by its own index.
+            (
+                with_faults(&["kind='restart_router'\nat_s=1", "kind='stall_sensing'\nat_s=-1\nduration_s=1"]),
+                "faults[1].at_s",
+                "must be >= 0, got -1",
+            ),
+        ]);
+        fails_at(
+            &one("kind='operator'\nat_s=1\naction='dance'"),
+            "faults[0].action",
+        );
+        fails_at(&one("kind='kill_agent'\nagent=1"), "faults[0]");
+        fails_at(
+            &one("kind='kill_agent'\nagent=1\nat_s=1\nwhen=2"),
+            "faults[0].when",
+        );
+    }
+
+    /// A field the kind does not use is an error, never silently ignored.
+    #[test]
+    fn fields_of_other_kinds_are_refused() {
+        let cases = [
+            ("kill_agent", "agent=1\nprobability=0.2", "probability"),
+            ("restart_router", "agent=1", "agent"),
+            ("stall_sensing", "duration_s=1\nagents=[1]", "agents"),
+            ("drop_sensing", "probability=0.2\nlatency_s=0.1", "latency_s"),
+            ("delay_sensing", "latency_s=0.1\ndown_s=1", "down_s"),
+            ("operator", "action='land'\nrestart_after_s=1", "restart_after_s"),
+            ("kill_agent", "agent=1\naction='land'", "action"),
+        ];
+        for (kind, lines, extra) in cases {
+            let text = with_faults(&[&format!("kind='{kind}'\nat_s=1\n{lines}")]);
+            let err = fails_at(&text, &format!("faults[0].{extra}"));
+            assert_eq!(err.message, format!("is not used by kind \"{kind}\""), "{err}");
+        }
+    }
+}

@@ -72,3 +72,64 @@ impl RawMission {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, base_with, parses, BASE};
+    use super::*;
+
+    #[test]
+    fn explicit_and_default_mission_parse() {
+        assert_eq!(
+            parses(BASE).mission,
+            Mission {
+                takeoff_height: 0.7,
+                takeoff_speed: 0.4,
+                land: true,
+                land_speed: 0.3,
+                hold_converged_s: None,
+            }
+        );
+        assert_eq!(
+            parses(&base_with(
+                "mission",
+                "takeoff_height=0\ntakeoff_speed=1\nland=false\nland_speed=0.5\nhold_converged_s=3"
+            ))
+            .mission,
+            Mission {
+                takeoff_height: 0.0,
+                takeoff_speed: 1.0,
+                land: false,
+                land_speed: 0.5,
+                hold_converged_s: Some(3.0),
+            }
+        );
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let m = |line: &str| base_with("mission", line);
+        all_fail(&[
+            (
+                m("takeoff_height=-1"),
+                "mission.takeoff_height",
+                "must be >= 0, got -1",
+            ),
+            (
+                m("takeoff_speed=0"),
+                "mission.takeoff_speed",
+                "must be positive, got 0",
+            ),
+            (
+                m("land_speed=nan"),
+                "mission.land_speed",
+                "must be a finite number, got NaN",
+            ),
+            (
+                m("hold_converged_s=-2"),
+                "mission.hold_converged_s",
+                "must be >= 0, got -2",
+            ),
+        ]);
+    }
+}

@@ -158,3 +158,108 @@ impl Mocap {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, base_with, fails, fails_at, parses, BASE};
+    use super::*;
+
+    #[test]
+    fn explicit_and_default_mocap_parse() {
+        assert_eq!(parses(BASE).mocap, Mocap::default());
+        let m = parses(&base_with(
+            "mocap",
+            "rate_hz=200\nbody_prefix='uav_'\nfirst_body=0\nocclusion_style='absent'\n\
+             occlusions=[{agent=3,start_s=1,duration_s=0.5}]\nstalls=[{start_s=2,duration_s=1}]\n\
+             restarts=[{start_s=5,duration_s=0.2}]",
+        ))
+        .mocap;
+        assert_eq!(m.rate_hz, 200.0);
+        assert_eq!(m.occlusion_style, OcclusionStyle::Absent);
+        assert_eq!(
+            m.occlusions,
+            vec![Occlusion {
+                agent: 3,
+                start_s: 1.0,
+                duration_s: 0.5
+            }]
+        );
+        assert_eq!((m.stalls[0].start_s, m.restarts[0].duration_s), (2.0, 0.2));
+        assert_eq!(m.body_name(3), "uav_3");
+        assert_eq!(m.noise_std, Mocap::default().noise_std);
+    }
+
+    #[test]
+    fn body_names_round_trip_and_foreign_names_are_not_agents() {
+        let m = Mocap::default();
+        assert_eq!(m.body_name(0), "cf1");
+        assert_eq!(m.agent_of("cf1"), Some(0));
+        assert_eq!(m.agent_of("cf12"), Some(11));
+        for name in ["cf", "cf0", "cf01", "cf1a", "xy1", "cf-1", "cf99999999999"] {
+            assert_eq!(m.agent_of(name), None, "{name}");
+        }
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let m = |line: &str| base_with("mocap", line);
+        let mut cases = vec![
+            (m("rate_hz=0"), "mocap.rate_hz", "must be positive, got 0"),
+            (m("rate_hz=2001"), "mocap.rate_hz", "must be at most 2000 Hz"),
+            (
+                m("drop_prob=1.5"),
+                "mocap.drop_prob",
+                "must be a probability in [0, 1], got 1.5",
+            ),
+            (
+                m("outlier_prob=-0.1"),
+                "mocap.outlier_prob",
+                "must be a probability in [0, 1], got -0.1",
+            ),
+            (
+                m("occlusions=[{agent=1,start_s=-1,duration_s=1}]"),
+                "mocap.occlusions[0].start_s",
+                "must be >= 0, got -1",
+            ),
+            (
+                m("occlusions=[{agent=1,start_s=0,duration_s=1},{agent=1,start_s=2,duration_s=nan}]"),
+                "mocap.occlusions[1].duration_s",
+                "must be a finite number, got NaN",
+            ),
+            (
+                m("stalls=[{start_s=-2,duration_s=1}]"),
+                "mocap.stalls[0].start_s",
+                "must be >= 0, got -2",
+            ),
+            (
+                m("restarts=[{start_s=2,duration_s=-1}]"),
+                "mocap.restarts[0].duration_s",
+                "must be >= 0, got -1",
+            ),
+        ];
+        for name in [
+            "latency_s",
+            "jitter_s",
+            "noise_std",
+            "rotation_noise_deg",
+            "outlier_m",
+            "occlusion_rate_hz",
+            "occlusion_duration_s",
+        ] {
+            fails(
+                &m(&format!("{name}=-1")),
+                &format!("mocap.{name}"),
+                "must be >= 0, got -1",
+            );
+        }
+        let prefix = "must be 1..=32 ASCII letters, '-' or '_' (names are prefix + number)";
+        for bad in ["''", "'c f'", "'cf1'", "'ç'", &format!("'{}'", "a".repeat(33))] {
+            cases.push((m(&format!("body_prefix={bad}")), "mocap.body_prefix", prefix));
+        }
+        all_fail(&cases);
+        parses(&m(&format!("body_prefix='{}'", "a".repeat(32))));
+        fails_at(&m("occlusion_style='hidden'"), "mocap.occlusion_style");
+        fails_at(&m("first_body=-1"), "mocap.first_body");
+        fails_at(&m("cameras=8"), "mocap.cameras");
+    }
+}

@@ -61,6 +61,8 @@ mod mocap;
 mod rules;
 mod sensing;
 mod start;
+#[cfg(test)]
+mod testing;
 mod vehicle;
 
 use std::path::{Path, PathBuf};
@@ -188,29 +190,8 @@ impl Scenario {
 
 #[cfg(test)]
 mod tests {
+    use super::testing::{fails, fails_at, parses, setup, with, BASE};
     use super::*;
-
-    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
-        let p = dir.join(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
-
-    fn setup(scenario: &str) -> Result<Scenario, ConfigError> {
-        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!("skein-scn-{}-{k}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        write(
-            &dir,
-            "f.toml",
-            "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0],[0,0,1]]\ngraph='complete'",
-        );
-        let p = write(&dir, "s.toml", scenario);
-        Scenario::load(&p)
-    }
-
-    const BASE: &str = "formation='f.toml'\nduration_s=10\nseed=3\n[start]\npositions=[[0,0,0],[1,0,0],[2,0,0],[3,0,0]]\n[vehicle]\nmax_speed=0.5\nradius=0.1\n";
 
     #[test]
     fn minimal_scenario_gets_defaults() {
@@ -324,5 +305,35 @@ mod tests {
             }
             assert!(!shown.contains('\n'), "{shown}");
         }
+    }
+
+    #[test]
+    fn top_level_fields() {
+        let s = parses(&with(
+            BASE,
+            "",
+            "gains='g.json'
+converged_threshold=0.05",
+        ));
+        assert_eq!(s.gains_path, Some(s.path.parent().unwrap().join("g.json")));
+        assert_eq!(s.formation_path, s.path.parent().unwrap().join("f.toml"));
+        assert_eq!((s.duration_s, s.seed, s.converged_threshold), (10.0, 3, 0.05));
+        fails(
+            &BASE.replace("duration_s=10", "duration_s=0"),
+            "duration_s",
+            "must be positive, got 0",
+        );
+        fails(
+            &with(BASE, "", "converged_threshold=-0.1"),
+            "converged_threshold",
+            "must be positive, got -0.1",
+        );
+        fails_at(&with(BASE, "", "colour='red'"), "colour");
+        // serde reports a missing top-level key without a field path, but names the key.
+        let err = setup(&BASE.replace("duration_s=10\n", "")).unwrap_err();
+        assert!(err.message.starts_with("missing field `duration_s`"), "{err}");
+        // A formation that cannot be read: the error names the formation file.
+        let err = setup(&BASE.replace("'f.toml'", "'missing.toml'")).unwrap_err();
+        assert!(err.file.ends_with("missing.toml"), "{err}");
     }
 }

@@ -151,3 +151,84 @@ impl RawSensing {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, base_with, fails_at, parses};
+    use super::*;
+
+    #[test]
+    fn explicit_and_default_sensing_parse() {
+        let s = parses(&base_with(
+            "sensing",
+            "noise_std=0.01\nyaw=30\nframe='body'\nlatency_s=0.02\nrate_hz=25\ndropout=0.1\nrange_m=3\nstale_after_s=0.2\nmax_jump_speed=4",
+        ))
+        .sensing;
+        assert_eq!(
+            s,
+            Sensing {
+                noise_std: 0.01,
+                yaw: Yaw::Fixed(30.0),
+                source: SensingSource::Direct,
+                frame: SensingFrame::Body,
+                latency_s: 0.02,
+                rate_hz: Some(25.0),
+                dropout: 0.1,
+                range_m: Some(3.0),
+                stale_after_s: 0.2,
+                max_jump_speed: 4.0,
+            }
+        );
+        // An empty table gets the same defaults as none at all.
+        let empty = parses(&base_with("sensing", "")).sensing;
+        assert_eq!(empty, parses(super::super::testing::BASE).sensing);
+        assert_eq!(
+            (empty.yaw, empty.source, empty.frame, empty.rate_hz, empty.range_m),
+            (
+                Yaw::Random,
+                SensingSource::Direct,
+                SensingFrame::Level,
+                None,
+                None
+            )
+        );
+        assert_eq!((empty.stale_after_s, empty.max_jump_speed), (0.1, 5.0));
+        let v = parses(&base_with("sensing", "source='vicon'")).sensing;
+        assert_eq!(v.source, SensingSource::Vicon);
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let s = |line: &str| base_with("sensing", line);
+        all_fail(&[
+            (
+                s("yaw='north'"),
+                "sensing.yaw",
+                "expected \"random\" or a number of degrees, got \"north\"",
+            ),
+            (s("yaw=nan"), "sensing.yaw", "must be a finite number, got NaN"),
+            (s("noise_std=-1"), "sensing.noise_std", "must be >= 0, got -1"),
+            (s("latency_s=-0.5"), "sensing.latency_s", "must be >= 0, got -0.5"),
+            (s("rate_hz=0"), "sensing.rate_hz", "must be positive, got 0"),
+            (
+                s("dropout=1.5"),
+                "sensing.dropout",
+                "must be a probability in [0, 1], got 1.5",
+            ),
+            (s("range_m=-3"), "sensing.range_m", "must be positive, got -3"),
+            (
+                s("stale_after_s=0"),
+                "sensing.stale_after_s",
+                "must be positive, got 0",
+            ),
+            (
+                s("max_jump_speed=inf"),
+                "sensing.max_jump_speed",
+                "must be a finite number, got inf",
+            ),
+        ]);
+        fails_at(&s("source='radar'"), "sensing.source");
+        fails_at(&s("frame='world'"), "sensing.frame");
+        fails_at(&s("gain=2"), "sensing.gain");
+    }
+}

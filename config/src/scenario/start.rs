@@ -80,3 +80,83 @@ impl RawStart {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, parses, BASE};
+    use super::*;
+
+    const POSITIONS: &str = "positions=[[0,0,0],[1,0,0],[2,0,0],[3,0,0]]";
+
+    fn start(lines: &str) -> String {
+        BASE.replace(POSITIONS, lines)
+    }
+
+    #[test]
+    fn positions_and_random_parse() {
+        assert_eq!(
+            parses(&start("positions=[[0,0,0],[1,0,0.5],[2,0,0],[3,-1,0]]")).start,
+            Start::Positions(vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.5],
+                [2.0, 0.0, 0.0],
+                [3.0, -1.0, 0.0]
+            ])
+        );
+        assert_eq!(
+            parses(&start("random={min=[-1,-1,0],max=[1,1,0]}")).start,
+            Start::Random {
+                min: [-1.0, -1.0, 0.0],
+                max: [1.0, 1.0, 0.0],
+                min_separation: 0.5,
+            }
+        );
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        all_fail(&[
+            (
+                start("positions=[[0,0,0],[1,0,0],[2,nan,0],[3,0,0]]"),
+                "start.positions[2][1]",
+                "must be a finite number, got NaN",
+            ),
+            (
+                start("positions=[[0,0,0],[1,0,-0.1],[2,0,0],[3,0,0]]"),
+                "start.positions[1]",
+                "starts below the ground (z < 0)",
+            ),
+            (
+                start("random={min=[0,nan,0],max=[1,1,1]}"),
+                "start.random.min",
+                "must be a finite number, got NaN",
+            ),
+            (
+                start("random={min=[0,0,0],max=[1,inf,1]}"),
+                "start.random.max",
+                "must be a finite number, got inf",
+            ),
+            (
+                start("random={min=[0,2,0],max=[1,1,1]}"),
+                "start.random",
+                "min must be <= max on every axis",
+            ),
+            (
+                start("random={min=[0,0,-1],max=[1,1,1]}"),
+                "start.random.min",
+                "z must be >= 0 (the ground)",
+            ),
+            (
+                start("random={min=[0,0,0],max=[1,1,1],min_separation=-1}"),
+                "start.random.min_separation",
+                "must be >= 0, got -1",
+            ),
+            (
+                start(&format!("{POSITIONS}\nrandom={{min=[0,0,0],max=[1,1,1]}}")),
+                "start",
+                "give exactly one of `positions` or `random`",
+            ),
+            (start(""), "start", "give exactly one of `positions` or `random`"),
+        ]);
+    }
+}

@@ -197,3 +197,140 @@ impl RawVehicle {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{all_fail, base_with, fails, fails_at, parses, BASE};
+    use super::*;
+
+    #[test]
+    fn first_order_and_quadrotor_parse() {
+        let v = parses(&base_with(
+            "vehicle",
+            "model='first-order'\ntime_constant_s=0.3\nmax_accel=3\nsubstep_hz=500\nhover_after_s=1\nland_after_s=3",
+        ))
+        .vehicle;
+        assert_eq!(
+            v,
+            Vehicle {
+                model: VehicleModel::FirstOrder,
+                max_speed: 0.5,
+                radius: 0.1,
+                time_constant_s: 0.3,
+                max_accel: 3.0,
+                substep_hz: 500.0,
+                hover_after_s: 1.0,
+                land_after_s: 3.0,
+                quadrotor: Quadrotor::default(),
+            }
+        );
+        let v = parses(
+            &base_with("vehicle.quadrotor", "mass=0.04\ndrag=0")
+                .replace("[vehicle]\n", "[vehicle]\nmodel='quadrotor'\n"),
+        )
+        .vehicle;
+        assert_eq!(v.model, VehicleModel::Quadrotor);
+        assert_eq!(
+            v.quadrotor,
+            Quadrotor {
+                mass: 0.04,
+                drag: 0.0,
+                ..Quadrotor::default()
+            }
+        );
+        // Defaults of a minimal [vehicle].
+        let v = parses(&base_with("vehicle", "")).vehicle;
+        assert_eq!(
+            (v.model, v.time_constant_s, v.max_accel, v.substep_hz),
+            (VehicleModel::Kinematic, 0.25, 2.0, 1000.0)
+        );
+        assert_eq!((v.hover_after_s, v.land_after_s), (0.5, 2.0));
+    }
+
+    #[test]
+    fn each_check_names_its_field() {
+        let v = |line: &str| base_with("vehicle", line);
+        let q = |line: &str| base_with("vehicle.quadrotor", line);
+        let cases = [
+            (
+                BASE.replace("max_speed=0.5", "max_speed=0"),
+                "vehicle.max_speed",
+                "must be positive, got 0",
+            ),
+            (
+                BASE.replace("radius=0.1", "radius=nan"),
+                "vehicle.radius",
+                "must be a finite number, got NaN",
+            ),
+            (
+                v("time_constant_s=-1"),
+                "vehicle.time_constant_s",
+                "must be positive, got -1",
+            ),
+            (v("max_accel=0"), "vehicle.max_accel", "must be positive, got 0"),
+            (v("substep_hz=0"), "vehicle.substep_hz", "must be positive, got 0"),
+            (
+                v("substep_hz=200000"),
+                "vehicle.substep_hz",
+                "must be between clock.rate_hz and 100000 Hz",
+            ),
+            (
+                v("hover_after_s=0"),
+                "vehicle.hover_after_s",
+                "must be positive, got 0",
+            ),
+            (
+                v("land_after_s=-1"),
+                "vehicle.land_after_s",
+                "must be positive, got -1",
+            ),
+            (
+                v("hover_after_s=1\nland_after_s=0.5"),
+                "vehicle.land_after_s",
+                "must be >= vehicle.hover_after_s",
+            ),
+            (
+                q("inertia=[1e-5,0,1e-5]"),
+                "vehicle.quadrotor.inertia",
+                "must be positive, got 0",
+            ),
+            (
+                q("max_thrust=0.3"),
+                "vehicle.quadrotor.max_thrust",
+                "must exceed the weight (mass * 9.81 N), or the vehicle cannot fly",
+            ),
+            (
+                q("max_thrust=0"),
+                "vehicle.quadrotor.max_thrust",
+                "must be positive, got 0",
+            ),
+            (
+                q("max_tilt_deg=80"),
+                "vehicle.quadrotor.max_tilt_deg",
+                "must be below 80 degrees",
+            ),
+        ];
+        all_fail(&cases);
+        for name in [
+            "mass",
+            "arm",
+            "motor_time_constant_s",
+            "max_tilt_deg",
+            "velocity_gain",
+            "attitude_gain",
+            "rate_gain",
+            "max_rate_dps",
+        ] {
+            let field = format!("vehicle.quadrotor.{name}");
+            fails(&q(&format!("{name}=0")), &field, "must be positive, got 0");
+        }
+        for name in ["yaw_torque_per_thrust", "drag", "velocity_integral_gain"] {
+            let field = format!("vehicle.quadrotor.{name}");
+            fails(&q(&format!("{name}=-1")), &field, "must be >= 0, got -1");
+        }
+        // Written wrongly: serde names the field.
+        fails_at(&v("model='helicopter'"), "vehicle.model");
+        fails_at(&v("wings=2"), "vehicle.wings");
+        fails_at(&q("rotors=6"), "vehicle.quadrotor.rotors");
+    }
+}
