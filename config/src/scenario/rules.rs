@@ -175,3 +175,157 @@ fn frame_tilt_needs_direct_source(s: &Scenario) -> Result<(), ConfigError> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    //! One test per rule: a scenario that breaks only that rule (the same scenario with the
+    //! one setting changed back parses), and the exact field and message of its error.
+
+    use super::super::testing::{fails, parses, with, BASE};
+
+    /// `good` parses and `bad` fails only at `field` with `message`.
+    fn only_rule(good: &str, bad: &str, field: &str, message: &str) {
+        parses(good);
+        fails(bad, field, message);
+    }
+
+    fn first_order() -> String {
+        with(BASE, "vehicle", "model='first-order'")
+    }
+
+    fn vicon() -> String {
+        with(&first_order(), "sensing", "source='vicon'")
+    }
+
+    fn fault(text: &str, entry: &str) -> String {
+        format!("{text}[[faults]]\n{entry}\n")
+    }
+
+    #[test]
+    fn start_positions_match_formation() {
+        let positions = "positions=[[0,0,0],[1,0,0],[2,0,0],[3,0,0]]";
+        only_rule(
+            BASE,
+            &BASE.replace(positions, "positions=[[0,0,0],[1,0,0],[2,0,0]]"),
+            "start.positions",
+            "has 3 positions but the formation has 4 agents",
+        );
+        fails(
+            &BASE.replace(positions, "positions=[[0,0,0],[1,0,0],[2,0,0],[3,0,0],[4,0,0]]"),
+            "start.positions",
+            "has 5 positions but the formation has 4 agents",
+        );
+        // A random start is drawn for however many agents there are.
+        parses(&BASE.replace(positions, "random={min=[0,0,0],max=[5,5,0]}"));
+    }
+
+    #[test]
+    fn fault_agents_in_formation() {
+        only_rule(
+            &fault(BASE, "kind='kill_agent'\nagent=3\nat_s=1"),
+            &fault(BASE, "kind='kill_agent'\nagent=4\nat_s=1"),
+            "faults[0].agent",
+            "agent 4 is not in the formation (ids 0..4)",
+        );
+        only_rule(
+            &fault(BASE, "kind='drop_sensing'\nprobability=0.5\nagents=[0,3]\nat_s=1"),
+            &fault(BASE, "kind='drop_sensing'\nprobability=0.5\nagents=[0,7]\nat_s=1"),
+            "faults[0].agents",
+            "agent 7 is not in the formation (ids 0..4)",
+        );
+    }
+
+    #[test]
+    fn substeps_at_least_clock_rate() {
+        let good = with(&with(BASE, "vehicle", "substep_hz=100"), "clock", "rate_hz=100");
+        only_rule(
+            &good,
+            &good.replace("substep_hz=100", "substep_hz=99"),
+            "vehicle.substep_hz",
+            "must be between clock.rate_hz and 100000 Hz",
+        );
+    }
+
+    #[test]
+    fn vicon_sensing_adds_no_noise() {
+        let good = with(&vicon(), "mocap", "noise_std=0.01");
+        only_rule(
+            &good,
+            &with(&good, "sensing", "noise_std=0.01"),
+            "sensing.noise_std",
+            "applies to source = \"direct\" only; set mocap.noise_std for the fake Vicon",
+        );
+        parses(&with(&first_order(), "sensing", "noise_std=0.01"));
+    }
+
+    #[test]
+    fn vicon_sensing_adds_no_latency() {
+        let good = with(&vicon(), "mocap", "latency_s=0.01");
+        only_rule(
+            &good,
+            &with(&good, "sensing", "latency_s=0.01"),
+            "sensing.latency_s",
+            "applies to source = \"direct\" only; set mocap.latency_s for the fake Vicon",
+        );
+        parses(&with(&first_order(), "sensing", "latency_s=0.01"));
+    }
+
+    #[test]
+    fn sensing_faults_need_direct_source() {
+        // Process faults are fine with the Vicon; the first sensing fault is named.
+        let good = fault(&vicon(), "kind='kill_agent'\nagent=1\nat_s=1");
+        parses(&good);
+        let message =
+            "sensing faults apply to sensing.source = \"direct\" only; with the Vicon use the [mocap] faults";
+        for entry in [
+            "kind='stall_sensing'\nat_s=1\nduration_s=1",
+            "kind='drop_sensing'\nat_s=1\nprobability=0.5",
+            "kind='delay_sensing'\nat_s=1\nlatency_s=0.1",
+        ] {
+            let bad = fault(&good, entry);
+            parses(&bad.replace("source='vicon'", "source='direct'"));
+            fails(&bad, "faults[1].kind", message);
+        }
+    }
+
+    #[test]
+    fn occlusions_name_formation_agents() {
+        only_rule(
+            &with(BASE, "mocap", "occlusions=[{agent=3,start_s=1,duration_s=1}]"),
+            &with(BASE, "mocap", "occlusions=[{agent=4,start_s=1,duration_s=1}]"),
+            "mocap.occlusions[0].agent",
+            "no agent 4 (the formation has 4)",
+        );
+    }
+
+    #[test]
+    fn forces_need_a_dynamic_model() {
+        let message = "is a force: it needs vehicle.model = \"first-order\" or \"quadrotor\"";
+        for (line, field) in [
+            ("wind={mean=[0.5,0,0]}", "disturbance.wind"),
+            ("downwash={}", "disturbance.downwash"),
+        ] {
+            let dynamic = with(&first_order(), "disturbance", line);
+            only_rule(
+                &dynamic,
+                &dynamic.replace("model='first-order'", "model='kinematic'"),
+                field,
+                message,
+            );
+            parses(&dynamic.replace("model='first-order'", "model='quadrotor'"));
+        }
+    }
+
+    #[test]
+    fn frame_tilt_needs_direct_source() {
+        let bad = with(&vicon(), "disturbance", "frame_tilt_deg=5");
+        only_rule(
+            &bad.replace("source='vicon'", "source='direct'"),
+            &bad,
+            "disturbance.frame_tilt_deg",
+            "applies to source = \"direct\" only; with the Vicon use frame = \"body\"",
+        );
+        // The Vicon's way to tilt the measurements with the vehicle.
+        parses(&with(&vicon(), "sensing", "frame='body'"));
+    }
+}
