@@ -336,4 +336,59 @@ converged_threshold=0.05",
         let err = setup(&BASE.replace("'f.toml'", "'missing.toml'")).unwrap_err();
         assert!(err.file.ends_with("missing.toml"), "{err}");
     }
+
+    /// Every `*.toml` under `dir`, recursively, sorted.
+    fn toml_files(dir: &Path) -> Vec<PathBuf> {
+        let mut found = Vec::new();
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let p = entry.unwrap().path();
+            if p.is_dir() {
+                found.extend(toml_files(&p));
+            } else if p.extension().is_some_and(|e| e == "toml") {
+                found.push(p);
+            }
+        }
+        found.sort();
+        found
+    }
+
+    /// Every scenario under `examples/` parses, with the formation it names, so that an
+    /// example a document points to (e.g. `pyramid/faults.toml`) cannot rot unseen.
+    /// Formation files are TOML too: a file is a scenario if it has a `formation` key and a
+    /// formation if it has `points`; anything else fails here, so that a scenario missing
+    /// its `formation` key is not skipped silently.
+    #[test]
+    fn every_example_parses() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let (mut scenarios, mut problems) = (Vec::new(), Vec::new());
+        for p in toml_files(&root) {
+            let text = std::fs::read_to_string(&p).unwrap();
+            let table: toml::Table = match text.parse() {
+                Ok(t) => t,
+                Err(e) => {
+                    problems.push(format!("{}: {e}", p.display()));
+                    continue;
+                }
+            };
+            let result = if table.contains_key("formation") {
+                scenarios.push(p.strip_prefix(&root).unwrap().to_path_buf());
+                Scenario::load(&p).map(drop)
+            } else if table.contains_key("points") {
+                Formation::load(&p).map(drop)
+            } else {
+                problems.push(format!("{}: neither a scenario nor a formation", p.display()));
+                continue;
+            };
+            if let Err(e) = result {
+                problems.push(e.to_string());
+            }
+        }
+        assert!(problems.is_empty(), "{}", problems.join("\n"));
+        for expected in ["pyramid/faults.toml", "pyramid/vicon.toml", "swarm20/up.toml"] {
+            assert!(
+                scenarios.iter().any(|p| p.ends_with(expected)),
+                "{expected} not found among {scenarios:?}"
+            );
+        }
+    }
 }
