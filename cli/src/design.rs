@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::Formation;
-use skein_designer::{design, DesignError, DesignOptions, GraphSummary, Method, Normalisation, Switching};
+use skein_designer::{design, DesignOptions, GraphSummary, Method, Normalisation, Switching};
 
 #[derive(Args)]
 pub struct DesignArgs {
@@ -108,9 +108,10 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
                 ExitCode::SUCCESS
             }
             Err(e) => {
-                let kind = match e {
-                    DesignError::Solver { .. } | DesignError::Setup { .. } => "the solver failed",
-                    _ => "the graph cannot work",
+                let kind = if e.is_solver_failure() {
+                    "the solver failed"
+                } else {
+                    "the graph cannot work"
                 };
                 eprintln!("skein design: {}: {kind}: {e}", a.formation.display());
                 ExitCode::FAILURE

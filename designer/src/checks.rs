@@ -204,28 +204,23 @@ impl Measured {
     /// Refuse a gain that is not what it claims to be.
     pub fn validate(&self) -> Result<(), DesignError> {
         if !self.structure_ok {
-            return Err(DesignError::CheckFailed(
-                "block structure or sparsity violated".into(),
-            ));
+            return Err(DesignError::BlockStructure);
         }
         if !(self.kernel_residual <= KERNEL_RESIDUAL_TOL) {
-            return Err(DesignError::CheckFailed(format!(
-                "|Ar N| / |Ar| = {:.1e}, the kernel is not annihilated",
-                self.kernel_residual
-            )));
+            return Err(DesignError::KernelResidual {
+                residual: self.kernel_residual,
+            });
         }
         if !self.nonzero_negative {
-            return Err(DesignError::CheckFailed(
-                "a nonzero eigenvalue of Ar is not negative".into(),
-            ));
+            return Err(DesignError::NotNegative);
         }
         if !(self.max_kernel_eigenvalue <= KERNEL_RESIDUAL_TOL * self.lambda_max.max(1e-300))
             || !(self.lambda_min > self.max_kernel_eigenvalue)
         {
-            return Err(DesignError::CheckFailed(format!(
-                "kernel eigenvalues up to {:.1e} do not separate from lambda_min = {:.1e}",
-                self.max_kernel_eigenvalue, self.lambda_min
-            )));
+            return Err(DesignError::KernelSeparation {
+                max_kernel_eigenvalue: self.max_kernel_eigenvalue,
+                lambda_min: self.lambda_min,
+            });
         }
         Ok(())
     }
@@ -352,10 +347,15 @@ mod tests {
         (Geometry::new(&pts).unwrap(), edges)
     }
 
-    fn check_failed(m: &Measured, needle: &str) {
+    /// The check refuses with the expected variant, and its message still says so in words.
+    fn check_failed(m: &Measured, want: fn(&DesignError) -> bool, needle: &str) {
         match m.validate() {
-            Err(DesignError::CheckFailed(why)) => assert!(why.contains(needle), "{why}"),
-            other => panic!("expected CheckFailed({needle}), got {other:?}"),
+            Err(e) if want(&e) => {
+                let why = e.to_string();
+                assert!(why.contains("failed a check") && why.contains(needle), "{why}");
+                assert!(e.is_solver_failure(), "{e:?}");
+            }
+            other => panic!("expected a failed check ({needle}), got {other:?}"),
         }
     }
 
@@ -372,17 +372,29 @@ mod tests {
         let ar = params.assemble(5, &edges);
         let m = measure(&ar, &g, &edges);
         assert!(m.structure_ok);
-        check_failed(&m, "kernel is not annihilated");
+        check_failed(
+            &m,
+            |e| matches!(e, DesignError::KernelResidual { .. }),
+            "kernel is not annihilated",
+        );
 
         // One entry outside the [[a, -b, 0], [b, a, 0], [0, 0, c]] form.
         let mut bad = ar.clone();
         bad[(0, 5)] = 0.1;
         bad[(5, 0)] = 0.1;
-        check_failed(&measure(&bad, &g, &edges), "block structure");
+        check_failed(
+            &measure(&bad, &g, &edges),
+            |e| *e == DesignError::BlockStructure,
+            "block structure",
+        );
 
         // A gain on a pair that is not an edge.
         let few: Vec<(usize, usize)> = edges.iter().cloned().filter(|&e| e != (0, 2)).collect();
-        check_failed(&measure(&ar, &g, &few), "sparsity");
+        check_failed(
+            &measure(&ar, &g, &few),
+            |e| *e == DesignError::BlockStructure,
+            "sparsity",
+        );
 
         // The right kernel but a positive direction: I - P_N flipped in sign on one mode is
         // easiest to get by negating a valid design.
@@ -392,6 +404,10 @@ mod tests {
         )
         .unwrap()
         .matrix;
-        check_failed(&measure(&good, &g, &edges), "not negative");
+        check_failed(
+            &measure(&good, &g, &edges),
+            |e| *e == DesignError::NotNegative,
+            "not negative",
+        );
     }
 }

@@ -26,11 +26,10 @@ pub fn complete_graph_gains(
     let n = geometry.n();
     let edges = crate::graph::validated_edges(n, &formation.edges)?;
     if edges.len() != n * (n - 1) / 2 {
-        return Err(DesignError::CheckFailed(format!(
-            "the closed form needs a complete graph ({} edges), this one has {}",
-            n * (n - 1) / 2,
-            edges.len()
-        )));
+        return Err(DesignError::NotComplete {
+            needed: n * (n - 1) / 2,
+            got: edges.len(),
+        });
     }
     let basis = range_basis(&geometry.full_kernel());
     let p = &basis * basis.transpose();
@@ -89,6 +88,9 @@ mod tests {
             &[[0, 1], [1, 2], [2, 3], [3, 0], [0, 2]],
         )
         .unwrap();
-        assert!(complete_graph_gains(&f, &DesignOptions::default()).is_err());
+        assert_eq!(
+            complete_graph_gains(&f, &DesignOptions::default()).unwrap_err(),
+            DesignError::NotComplete { needed: 6, got: 5 }
+        );
     }
 }

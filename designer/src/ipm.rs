@@ -40,6 +40,8 @@ use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_uppe
 use faer::{c64, Accum, Mat, Par, Side};
 use rayon::prelude::*;
 
+use crate::error::DesignError;
+
 /// A 2 x 2 Hermitian coefficient pattern on the node pair (i, j) of an edge.
 pub type Pattern = [[c64; 2]; 2];
 
@@ -50,6 +52,8 @@ pub struct Block {
 }
 
 pub struct Problem<'a> {
+    /// Which problem this is ("xy", "z"), for the error messages.
+    pub block: &'static str,
     /// Number of nodes; the LMI matrices are n x n.
     pub n: usize,
     /// Undirected edges (i < j).
@@ -66,6 +70,8 @@ pub struct Problem<'a> {
     /// satisfies some equalities by construction; `eq` then holds only the others. The
     /// Newton systems are solved for u: M' = T^T M T, E' = E T, which shrinks both.
     pub transform: Option<&'a [Vec<(usize, f64)>]>,
+    /// Iteration limit; [`MAX_ITER`] unless a caller (a test) wants to stop early.
+    pub max_iter: u32,
 }
 
 /// x = T u with t carried through as the last coordinate.
@@ -146,15 +152,26 @@ impl Reduce<'_> {
     }
 }
 
+/// How a successful solve ended. Everything else is an error: the equalities cannot be met
+/// ([`DesignError::Infeasible`]), the iteration limit came first
+/// ([`DesignError::IterationLimit`]), progress stopped far from the optimum
+/// ([`DesignError::Stalled`]) or a factorisation broke down ([`DesignError::Numerical`],
+/// [`DesignError::RankDeficient`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
+    /// Gap, primal and equality residuals all below their tolerances.
     Solved,
-    /// Stopped early (step failure or iteration limit) with a small but not tiny gap.
+    /// Stopped early (a stall, a failed factorisation or the iteration limit) with the best
+    /// iterate's gap below [`TOL_ALMOST`].
     AlmostSolved,
-    /// The equalities E x = f have no solution: no gain satisfies the kernel conditions with
-    /// the required trace (the graph leaves only zero-trace, hence no PSD, solutions).
-    Infeasible,
-    Failed,
+}
+
+/// Why the main loop stopped short of `Solved`.
+enum Stop {
+    Limit,
+    Stalled,
+    /// The KKT factorisation failed after a usable iterate was found.
+    Factor(DesignError),
 }
 
 pub struct Outcome {
@@ -171,13 +188,13 @@ pub struct Outcome {
 
 /// Relative gap and feasibility at which to stop. Tighter than Clarabel's 1e-8 so that the
 /// complete-graph closed form holds to 1e-9 in lambda.
-const TOL: f64 = 1e-10;
+pub const TOL: f64 = 1e-10;
 /// Primal residual |b - A(X) - E^T w|: X only certifies the bound, y (always feasible after
 /// the final equality clean-up) is the answer, so this can be looser.
 const TOL_PRIMAL: f64 = 1e-7;
 /// Stop with `AlmostSolved` if progress stalls below this gap.
-const TOL_ALMOST: f64 = 1e-7;
-const MAX_ITER: u32 = 80;
+pub const TOL_ALMOST: f64 = 1e-7;
+pub const MAX_ITER: u32 = 80;
 /// Fraction of the way to the boundary of the PSD cone a step may go.
 const STEP_FRACTION: f64 = 0.98;
 const LANCZOS_STEPS: usize = 40;
@@ -189,7 +206,7 @@ fn c(re: f64) -> c64 {
 /// Iteration callback: (iteration, relative gap, t).
 pub type Progress<'a> = &'a mut dyn FnMut(u32, f64, f64);
 
-pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
+pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
     let n = p.n;
     let nv = p.patterns.len();
     let k = p.edges.len() * nv;
@@ -197,7 +214,15 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
     let nb = p.blocks.len();
     let kk = p.kernel;
     if p.eq.ncols() != k || p.eq.nrows() != p.eq_rhs.len() {
-        return Err("equality rows do not match the variables".into());
+        return Err(DesignError::Setup {
+            block: p.block,
+            message: format!(
+                "{} x {} equality rows for {k} variables and {} right-hand sides",
+                p.eq.nrows(),
+                p.eq.ncols(),
+                p.eq_rhs.len()
+            ),
+        });
     }
     // Equality rows sorted by their first nonzero column (see Kkt::factor); the order of
     // the rows is otherwise irrelevant (w is internal).
@@ -232,7 +257,8 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
     let f_norm = eq_rhs.iter().map(|v| v * v).sum::<f64>().sqrt();
 
     let trace = std::env::var_os("SKEIN_IPM_TRACE").is_some();
-    let mut status = Status::Failed;
+    let mut solved = false;
+    let mut stop = Stop::Limit;
     let mut gaps: Vec<f64> = Vec::new();
     let mut dinfs: Vec<f64> = Vec::new();
     let mut pinfs: Vec<f64> = Vec::new();
@@ -240,14 +266,15 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
     let mut rel_gap = f64::INFINITY;
     let mut best: Option<(Vec<f64>, f64)> = None;
     let mut kkt_last: Option<Kkt> = None;
-    while it < MAX_ITER {
+    while it < p.max_iter {
         let td = Instant::now();
         let ss: Vec<Mat<c64>> = (0..nb).map(|b| slack(p, b, &y)).collect();
         let mut ys = Vec::with_capacity(nb); // S^{-1}
         for s in &ss {
-            let llt = s
-                .llt(Side::Lower)
-                .map_err(|_| "dual slack lost definiteness".to_string())?;
+            let llt = s.llt(Side::Lower).map_err(|_| DesignError::Numerical {
+                block: p.block,
+                what: "the dual slack matrix lost positive definiteness",
+            })?;
             ys.push(llt.inverse());
         }
         let gap: f64 = (0..nb).map(|b| re_inner(&xs[b], &ss[b])).sum();
@@ -279,20 +306,20 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
             best = Some((y.clone(), rel_gap));
         }
         if rel_gap < TOL && pinf < TOL_PRIMAL && dinf < TOL {
-            status = Status::Solved;
+            solved = true;
             break;
         }
         // Full dual steps satisfy the (linear) equalities exactly, so a residual that stays
         // put is an inconsistent system, not slow progress.
         dinfs.push(dinf);
         if dinfs.len() > 10 && dinf > 1e-4 && dinf > 0.9 * dinfs[dinfs.len() - 6] {
-            status = Status::Infeasible;
-            break;
+            return Err(DesignError::Infeasible { block: p.block });
         }
         // Rounding in the Schur system limits how far the gap can fall; once it is small
         // and has stopped falling, more iterations only burn time.
         gaps.push(rel_gap);
         if gaps.len() > 5 && rel_gap < 1e-8 && rel_gap > 0.7 * gaps[gaps.len() - 6] {
+            stop = Stop::Stalled;
             break;
         }
         // Gap and equalities converged but the primal residual (only a certificate, see
@@ -300,6 +327,7 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
         // the residual stuck just above 1e-7 for a dozen more iterations that change nothing.
         pinfs.push(pinf);
         if rel_gap < TOL && dinf < TOL && pinfs.len() > 3 && pinf > 0.8 * pinfs[pinfs.len() - 4] {
+            stop = Stop::Stalled;
             break;
         }
 
@@ -320,14 +348,15 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
         let schur = reduce.sandwich(schur_matrix(p, &xt, &yt));
         times[0] += tsch.elapsed().as_secs_f64();
         let tk = Instant::now();
-        let kkt = match Kkt::factor(schur, &eq_red, &starts) {
+        let kkt = match Kkt::factor(p.block, schur, &eq_red, &starts) {
             Ok(f) => f,
-            Err(e) => {
-                if best.is_some() {
-                    break;
-                }
-                return Err(e);
+            // A factorisation that breaks down near the optimum ends the solve with the best
+            // iterate, if that is good enough (below); before one exists it is the answer.
+            Err(e) if best.is_some() => {
+                stop = Stop::Factor(e);
+                break;
             }
+            Err(e) => return Err(e),
         };
         times[1] += tk.elapsed().as_secs_f64();
 
@@ -409,7 +438,8 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
         it += 1;
         if ap < 1e-10 && ad < 1e-10 {
             kkt_last = Some(kkt);
-            break; // stalled
+            stop = Stop::Stalled;
+            break;
         }
         xs = new_x;
         y = new_y;
@@ -418,37 +448,33 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, String> {
         }
         kkt_last = Some(kkt);
     }
-    if status == Status::Infeasible {
-        return Ok(Outcome {
-            x: vec![0.0; k],
-            status,
-            iterations: it,
-            rel_gap,
-            time_schur: times[0],
-            time_kkt: times[1],
-            time_dense: times[2],
-        });
-    }
-    if status != Status::Solved {
+    let status = if solved {
+        Status::Solved
+    } else {
         match best {
             Some((yb, g)) if g < TOL_ALMOST => {
                 y = yb;
                 rel_gap = g;
-                status = Status::AlmostSolved;
+                Status::AlmostSolved
             }
             _ => {
-                return Ok(Outcome {
-                    x: y[..k].to_vec(),
-                    status: Status::Failed,
-                    iterations: it,
-                    rel_gap,
-                    time_schur: times[0],
-                    time_kkt: times[1],
-                    time_dense: times[2],
+                let (block, iterations) = (p.block, it);
+                return Err(match stop {
+                    Stop::Limit => DesignError::IterationLimit {
+                        block,
+                        iterations,
+                        rel_gap,
+                    },
+                    Stop::Stalled => DesignError::Stalled {
+                        block,
+                        iterations,
+                        rel_gap,
+                    },
+                    Stop::Factor(e) => e,
                 });
             }
         }
-    }
+    };
     // Make E x = f hold to rounding: the smallest M-norm correction, with the last factors.
     if let Some(kkt) = &kkt_last {
         let re: Vec<f64> = (0..eq.nrows())
@@ -873,7 +899,12 @@ struct Kkt {
 }
 
 impl Kkt {
-    fn factor(mut schur: Mat<f64>, eq: &Mat<f64>, starts: &[usize]) -> Result<Kkt, String> {
+    fn factor(
+        block: &'static str,
+        mut schur: Mat<f64>,
+        eq: &Mat<f64>,
+        starts: &[usize],
+    ) -> Result<Kkt, DesignError> {
         let rows: Vec<Vec<(usize, f64)>> = (0..eq.nrows())
             .map(|r| {
                 (starts[r]..eq.ncols())
@@ -898,7 +929,10 @@ impl Kkt {
         }
         // M is positive definite in exact arithmetic; near the optimum rounding can break
         // that, and a tiny diagonal shift keeps the direction usable.
-        let l = regularised_llt(&mut schur, 1e-6).ok_or("Schur matrix is not positive definite")?;
+        let l = regularised_llt(&mut schur, 1e-6).ok_or(DesignError::Numerical {
+            block,
+            what: "the Schur complement matrix is not positive definite",
+        })?;
         // U = L^{-1} E^T, exploiting that column c of E^T is zero above starts[c] (the rows
         // are sorted by it): a group of columns starting at s only needs the trailing
         // triangle L[s.., s..], and U^T U only the rows below the later group's start. With
@@ -930,7 +964,7 @@ impl Kkt {
         }
         // Rows beyond the generic dependencies (a special graph) make E M^{-1} E^T singular;
         // the consistent system still solves with a small shift.
-        let l2 = regularised_llt(&mut g, 1e-8).ok_or("equality constraints are rank-deficient")?;
+        let l2 = regularised_llt(&mut g, 1e-8).ok_or(DesignError::RankDeficient { block })?;
         Ok(Kkt { l, u, l2, rho, rows })
     }
 
@@ -963,3 +997,4 @@ impl Kkt {
         )
     }
 }
+

@@ -240,9 +240,10 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
     // switching set the optimum is the worst graph's rate.
     let worst = switching.iter().map(|s| s.lambda_min).fold(lambda_min, f64::min);
     if !((solver_lambda - worst).abs() <= 1e-6 * worst) {
-        return Err(DesignError::CheckFailed(format!(
-            "lambda_min of Ar (worst over its graphs) is {worst:.6e} but the SDP optimum is {solver_lambda:.6e}"
-        )));
+        return Err(DesignError::LambdaMismatch {
+            measured: worst,
+            solver: solver_lambda,
+        });
     }
 
     let gains = gains_file(formation, &ar, &edges, opts, lambda_min, geometry.kernel_dim());
@@ -376,35 +377,13 @@ fn solve_split_ipm(
     }];
     blocks.extend(extra.iter().map(|(_, mask)| ipm::Block { active: mask.clone() }));
     let mut out = Vec::new();
-    for (part, block) in [(split_ipm::Part::Xy, "xy"), (split_ipm::Part::Z, "z")] {
+    for part in [split_ipm::Part::Xy, split_ipm::Part::Z] {
+        let block = part.name();
         let start = Instant::now();
         let pp = split_ipm::PartProblem::new(part, g, edges);
-        let res = pp
-            .solve(&blocks, &mut |it, gap, t| progress.tick(block, it, gap, t))
-            .map_err(|e| {
-                if e.contains("rank-deficient") {
-                    DesignError::KernelConditions { block }
-                } else {
-                    DesignError::Solver {
-                        block,
-                        status: e,
-                        iterations: 0,
-                    }
-                }
-            })?;
-        if res.status == ipm::Status::Infeasible {
-            return Err(DesignError::NoStabilisingGain {
-                lambda: 0.0,
-                limited_by: Some(block),
-            });
-        }
-        if res.status == ipm::Status::Failed {
-            return Err(DesignError::Solver {
-                block,
-                status: "Failed".into(),
-                iterations: res.iterations,
-            });
-        }
+        // The solver's errors already say what went wrong and in which block; an Ok is a
+        // usable optimum (Solved or AlmostSolved).
+        let res = pp.solve(&blocks, &mut |it, gap, t| progress.tick(block, it, gap, t))?;
         let lambda = blocks
             .iter()
             .map(|b| pp.lambda_min(&pp.matrix(&res.x, &b.active)))

@@ -47,7 +47,7 @@ pub struct LmiProblem<'a> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SolveStats {
     pub block: &'static str,
-    /// Clarabel's status (Debug name), or "Trivial" when no nonzero feasible gain exists.
+    /// The solver's status (Debug name): "Solved" or "AlmostSolved".
     pub status: String,
     pub iterations: u32,
     /// Clarabel's own setup + solve time, seconds.
@@ -112,14 +112,9 @@ pub fn maximise_lambda_min(p: &LmiProblem) -> Result<LmiOptimum, DesignError> {
     };
     if d == 0 || tau_norm < 1e-9 {
         // Only traceless (hence not PSD unless zero) matrices satisfy the kernel
-        // condition: the best achievable lambda_min is 0.
-        stats.status = "Trivial".into();
-        stats.wall_time = start.elapsed().as_secs_f64();
-        return Ok(LmiOptimum {
-            x: vec![0.0; k],
-            lambda: 0.0,
-            stats,
-        });
+        // condition, so the trace row cannot be met: the same verdict as the
+        // interior-point solver's stalled equality residual.
+        return Err(DesignError::Infeasible { block: p.block });
     }
 
     // svec(Q^T M_k Q) for every variable, then times Z. M_k has at most 8 entries, so each
@@ -212,13 +207,27 @@ pub fn maximise_lambda_min(p: &LmiProblem) -> Result<LmiOptimum, DesignError> {
     stats.iterations = sol.iterations;
     stats.solve_time = sol.solve_time;
     stats.rel_gap = (sol.obj_val - sol.obj_val_dual).abs() / sol.obj_val.abs().max(1e-300);
-    if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved)
-        || sol.x.iter().any(|v| !v.is_finite())
-    {
-        return Err(DesignError::Solver {
+    match sol.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {}
+        SolverStatus::MaxIterations => {
+            return Err(DesignError::IterationLimit {
+                block: p.block,
+                iterations: stats.iterations,
+                rel_gap: stats.rel_gap,
+            })
+        }
+        _ => {
+            return Err(DesignError::Solver {
+                block: p.block,
+                status: stats.status,
+                iterations: stats.iterations,
+            })
+        }
+    }
+    if sol.x.iter().any(|v| !v.is_finite()) {
+        return Err(DesignError::Numerical {
             block: p.block,
-            status: stats.status,
-            iterations: stats.iterations,
+            what: "Clarabel returned a non-finite solution",
         });
     }
 

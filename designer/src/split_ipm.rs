@@ -26,6 +26,7 @@
 
 use faer::{c64, Mat};
 
+use crate::error::DesignError;
 use crate::ipm::{self, Block, Outcome, Pattern, Problem};
 use crate::kernel::Geometry;
 
@@ -47,7 +48,18 @@ pub enum Part {
     Z,
 }
 
+impl Part {
+    /// The block's name in reports and errors.
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Xy => "xy",
+            Part::Z => "z",
+        }
+    }
+}
+
 pub struct PartProblem {
+    pub part: Part,
     pub n: usize,
     /// Edges in the solver's order (by larger endpoint, see `new`), and for each the index
     /// in the caller's edge list.
@@ -195,6 +207,7 @@ impl PartProblem {
             Part::Z => None,
         };
         PartProblem {
+            part,
             transform,
             n,
             edges: edges.to_vec(),
@@ -210,7 +223,7 @@ impl PartProblem {
 
     /// Solve with the given LMI blocks (the base graph first; masks and the returned x
     /// are in the caller's edge order).
-    pub fn solve(&self, blocks: &[Block], progress: ipm::Progress) -> Result<Outcome, String> {
+    pub fn solve(&self, blocks: &[Block], progress: ipm::Progress) -> Result<Outcome, DesignError> {
         let inner: Vec<Block> = blocks
             .iter()
             .map(|b| Block {
@@ -219,6 +232,7 @@ impl PartProblem {
             .collect();
         let mut out = ipm::solve(
             &Problem {
+                block: self.part.name(),
                 n: self.n,
                 edges: &self.edges,
                 patterns: &self.patterns,
@@ -227,6 +241,7 @@ impl PartProblem {
                 eq: &self.eq,
                 eq_rhs: &self.eq_rhs,
                 transform: self.transform.as_deref(),
+                max_iter: ipm::MAX_ITER,
             },
             progress,
         )?;

@@ -548,7 +548,9 @@ fn more_rejections_say_why() {
         Ok(d) => panic!("ring designed: {}", d.report),
         Err(e) => e,
     };
-    assert!(matches!(e, DesignError::NoStabilisingGain { .. }), "{e}");
+    // The IPM finds the kernel conditions and the trace row inconsistent (only the zero
+    // gain meets them), before there is an optimum to report.
+    assert!(matches!(e, DesignError::Infeasible { .. }), "{e}");
     assert!(e.to_string().contains("add edges"), "{e}");
 
     // Switching: a set member that loses an agent's second neighbour, and the wrong solver.
