@@ -872,6 +872,10 @@ fn regularised_llt(a: &mut Mat<f64>, max_rel: f64) -> Option<Mat<f64>> {
         if let Ok(f) = a.llt(Side::Lower) {
             return Some(f.L().to_owned());
         }
+        // An infinite diagonal would make every shift infinite and never exceed the limit.
+        if !dmax.is_finite() {
+            return None;
+        }
         let next = if reg == 0.0 { 1e-14 * dmax } else { reg * 100.0 };
         if next > max_rel * dmax {
             return None;
@@ -998,3 +1002,21 @@ impl Kkt {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shift absorbs a singular positive semidefinite matrix (dependent rows), refuses an
+    /// indefinite one, and gives up on an infinite diagonal instead of shifting forever.
+    #[test]
+    fn regularised_llt_absorbs_singular_and_refuses_the_rest() {
+        let mut singular = Mat::<f64>::from_fn(2, 2, |_, _| 1.0);
+        assert!(regularised_llt(&mut singular, 1e-8).is_some());
+        let mut indefinite = Mat::<f64>::from_fn(2, 2, |i, j| if i == j { 1.0 } else { 2.0 });
+        assert!(regularised_llt(&mut indefinite, 1e-8).is_none());
+        // Overflowed data, as from iterates that blew up: without the guard every shift
+        // is infinite, never exceeds max_rel * inf, and the loop never ends.
+        let mut infinite = Mat::<f64>::from_fn(2, 2, |i, j| if i == j { f64::INFINITY } else { f64::NAN });
+        assert!(regularised_llt(&mut infinite, 1e-8).is_none());
+    }
+}
