@@ -24,7 +24,10 @@ mod checks;
 mod closed_form;
 mod error;
 mod graph;
-mod ipm;
+/// The structure-exploiting interior-point solver behind [`Method::Ipm`]. Public so that
+/// its tests (`tests/ipm_tiny.rs`) can pose tiny SDPs with answers known by hand; designs go
+/// through [`design`].
+pub mod ipm;
 mod kernel;
 mod linalg;
 mod progress;
