@@ -21,8 +21,10 @@
 //!
 //! One row per dependency is dropped (chosen by pivoting on the dependency vectors), so the
 //! KKT system stays nonsingular without a rank-revealing factorisation of a 3n x 2|E|
-//! matrix. A graph with further (non-generic) dependencies is caught by the solver's
-//! factorisation and reported.
+//! matrix. Further (non-generic) dependencies that are consistent are absorbed by the
+//! solver's regularised factorisation of E M^-1 E^T (a diagonal shift up to 1e-8 relative;
+//! tests/ipm_tiny.rs, a duplicated row); only a factorisation that still fails is reported,
+//! as `DesignError::RankDeficient`.
 
 use faer::{c64, Mat};
 
