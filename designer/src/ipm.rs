@@ -828,7 +828,7 @@ fn lanczos_min(n: usize, op: impl Fn(&Mat<c64>) -> Mat<c64>) -> f64 {
     let mut basis: Vec<Mat<c64>> = Vec::with_capacity(steps);
     let mut v = Mat::<c64>::from_fn(n, 1, |i, _| c(1.0 + ((i * 7919) % 13) as f64 / 13.0));
     let nv = v.norm_l2();
-    v = v * faer::Scale(c64::new(1.0 / nv, 0.0));
+    v *= faer::Scale(c64::new(1.0 / nv, 0.0));
     let mut alpha = Vec::new();
     let mut beta: Vec<f64> = Vec::new();
     for _ in 0..steps {
@@ -912,7 +912,8 @@ impl Kkt {
         let rows: Vec<Vec<(usize, f64)>> = (0..eq.nrows())
             .map(|r| {
                 (starts[r]..eq.ncols())
-                    .filter_map(|c| (eq[(r, c)] != 0.0).then(|| (c, eq[(r, c)])))
+                    .filter(|&c| eq[(r, c)] != 0.0)
+                    .map(|c| (c, eq[(r, c)]))
                     .collect()
             })
             .collect();

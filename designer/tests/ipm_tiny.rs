@@ -213,9 +213,8 @@ fn two_by_two_with_fixed_trace_and_coupling() {
 #[test]
 fn laplacians_of_complete_graphs_and_stars() {
     for n in 3..=5 {
-        let ones = vec![1.0; n];
         let complete = all_pairs(n);
-        let p = Tiny::new(n, &complete, &[LAPLACIAN], &[ones.clone()])
+        let p = Tiny::new(n, &complete, &[LAPLACIAN], &[vec![1.0; n]])
             .row(&laplacian_trace_row(complete.len()), (n - 1) as f64);
         let x = solved(&p, 1.0, &format!("K{n}"));
         for w in x {
@@ -223,8 +222,8 @@ fn laplacians_of_complete_graphs_and_stars() {
         }
 
         let star: Vec<(usize, usize)> = (1..n).map(|j| (0, j)).collect();
-        let p =
-            Tiny::new(n, &star, &[LAPLACIAN], &[ones]).row(&laplacian_trace_row(star.len()), (n - 1) as f64);
+        let p = Tiny::new(n, &star, &[LAPLACIAN], &[vec![1.0; n]])
+            .row(&laplacian_trace_row(star.len()), (n - 1) as f64);
         let x = solved(&p, 0.5, &format!("star on {n}"));
         for w in x {
             assert!((w - 0.5).abs() < 1e-6, "star on {n}: weight {w}");
