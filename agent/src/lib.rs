@@ -12,10 +12,13 @@
 //! - [`gridlock`]: noticing that this agent has been stopped by avoidance for long.
 //! - [`intake`]: what a measurement must pass before the law sees it (decoding,
 //!   addressing, sequence numbers), with drop counters.
-//! - [`node`]: the Zenoh process around them.
+//! - [`core`]: one agent without the bus (bytes in, command out), built from an
+//!   [`skein_config::AgentConfig`]; the in-process mode runs exactly this.
+//! - [`node`]: the Zenoh process around it.
 
 pub mod avoid;
 pub mod control;
+pub mod core;
 pub mod gridlock;
 pub mod intake;
 pub mod node;

@@ -9,17 +9,12 @@ use skein_bus::zenoh;
 use skein_protocol::{cmd_flags, encode, AgentStatus, CmdVel, Keys};
 use zenoh::Wait;
 
-use crate::control::Controller;
-use crate::gridlock::BlockedWatch;
-use crate::intake::{Accepted, Intake};
+use crate::core::{AgentCore, Reply};
 
 pub struct AgentNode {
-    pub id: u32,
-    pub controller: Controller,
+    pub core: AgentCore,
     /// Measurements older than this make the agent command zero velocity.
     pub stale_after: Duration,
-    /// Report this agent as gridlocked after avoidance held it still this long (s).
-    pub gridlock_after_s: f64,
     pub bus: skein_bus::BusArgs,
 }
 
@@ -28,17 +23,18 @@ const STATUS_PERIOD: Duration = Duration::from_secs(1);
 
 impl AgentNode {
     pub async fn run(self) -> anyhow::Result<()> {
+        let id = self.core.id;
         let keys = Keys::new(&self.bus.swarm)?;
         let session = self.bus.open().await?;
         // Commands: drop rather than block, not express (see `command_publisher`).
         let express = skein_bus::command_express();
-        let publisher = skein_bus::command_publisher(&session, keys.cmd_vel(self.id), express)
+        let publisher = skein_bus::command_publisher(&session, keys.cmd_vel(id), express)
             .await
             .map_err(|e| anyhow::anyhow!("declare publisher: {e}"))?;
         // Express: a status is rare, and the last one (at shutdown) must leave before the
         // session closes rather than wait in a batch.
         let status_pub = session
-            .declare_publisher(keys.status(self.id))
+            .declare_publisher(keys.status(id))
             .express(true)
             .await
             .map_err(|e| anyhow::anyhow!("declare status publisher: {e}"))?;
@@ -49,20 +45,17 @@ impl AgentNode {
         // computes and enqueues the command, so it never holds the receive path for long,
         // and nothing queues up behind a slow agent: each measurement is answered or
         // dropped as it comes, the latest always wins.
+        let neighbor_count = self.core.controller().neighbor_count();
+        let avoidance = *self.core.controller().avoidance();
         let shared = Arc::new(Mutex::new(Loop {
-            intake: Intake::new(self.id),
-            watch: BlockedWatch::new(self.gridlock_after_s),
+            core: self.core,
             buf: Vec::with_capacity(64),
             drop_log: DropLog::default(),
             stopped: false,
         }));
-        let controller = Arc::new(self.controller);
-        let id = self.id;
-        let gridlock_after_s = self.gridlock_after_s;
         let cb_shared = shared.clone();
-        let cb_controller = controller.clone();
         let _sub = session
-            .declare_subscriber(keys.sensing(self.id))
+            .declare_subscriber(keys.sensing(id))
             .callback(move |sample| {
                 let bytes = sample.payload().to_bytes();
                 let mut st = cb_shared.lock().unwrap_or_else(|e| e.into_inner());
@@ -70,34 +63,15 @@ impl AgentNode {
                 if st.stopped {
                     return;
                 }
-                match st.intake.accept(&bytes, Instant::now(), &cb_controller) {
-                    Ok(Accepted::New(s)) => {
-                        let cmd = cb_controller.step(&s.neighbors);
-                        if cmd.flags & cmd_flags::AVOIDING != 0 {
-                            st.intake.counters.avoiding += 1;
-                        }
-                        if cmd.flags & cmd_flags::BLOCKED != 0 {
-                            st.intake.counters.blocked += 1;
-                        }
-                        let law_speed = cmd.law[0].hypot(cmd.law[1]).hypot(cmd.law[2]);
-                        if st.watch.update(s.stamp_ns, cmd.flags, law_speed) {
-                            tracing::warn!(
-                                agent = id,
-                                t = s.stamp_ns as f64 * 1e-9,
-                                "gridlock: avoidance stopped this agent in most of the last {:.1} s while its law asks it to move",
-                                gridlock_after_s
-                            );
-                        }
-                        st.intake.counters.blocked_for_s = st.watch.blocked_for_s(s.stamp_ns);
-                        st.intake.counters.gridlocked = st.watch.gridlocked();
-                        let msg = CmdVel { agent: id, seq: s.seq, stamp_ns: s.stamp_ns, vel: cmd.vel, flags: cmd.flags };
+                match st.core.on_measurement(&bytes, Instant::now()) {
+                    Ok(Reply::Command(msg)) => {
                         skein_protocol::codec::encode_into(&msg, &mut st.buf);
                         if let Err(e) = publisher.put(st.buf.as_slice()).wait() {
                             tracing::warn!("publish command: {e}");
                         }
                     }
                     // `buf` still holds the answer to that sequence number.
-                    Ok(Accepted::Repeat) => {
+                    Ok(Reply::Repeat) => {
                         if let Err(e) = publisher.put(st.buf.as_slice()).wait() {
                             tracing::warn!("publish command: {e}");
                         }
@@ -109,19 +83,19 @@ impl AgentNode {
             .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
         // Stale and stop commands go out on a second publisher of the same key, so the
         // callback owns the first one outright.
-        let stale_pub = skein_bus::command_publisher(&session, keys.cmd_vel(self.id), express)
+        let stale_pub = skein_bus::command_publisher(&session, keys.cmd_vel(id), express)
             .await
             .map_err(|e| anyhow::anyhow!("declare publisher: {e}"))?;
         let _token = session
             .liveliness()
-            .declare_token(keys.alive(self.id))
+            .declare_token(keys.alive(id))
             .await
             .map_err(|e| anyhow::anyhow!("liveliness token: {e}"))?;
         tracing::info!(
-            agent = self.id,
-            neighbors = controller.neighbor_count(),
-            avoidance = ?controller.avoidance(),
-            key = %keys.sensing(self.id),
+            agent = id,
+            neighbors = neighbor_count,
+            avoidance = ?avoidance,
+            key = %keys.sensing(id),
             "agent up"
         );
 
@@ -129,7 +103,7 @@ impl AgentNode {
         watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         // A first status right away, so observers see every agent's counters from the start
         // even if the mission is over before the first period.
-        let first = shared.lock().unwrap_or_else(|e| e.into_inner()).intake.counters;
+        let first = shared.lock().unwrap_or_else(|e| e.into_inner()).core.counters();
         publish_status(&status_pub, &first).await;
         let mut last_status = Instant::now();
         let shutdown = skein_bus::shutdown_signal();
@@ -141,13 +115,14 @@ impl AgentNode {
                 _ = watchdog.tick() => {
                     let (fresh, seq) = {
                         let st = lock();
-                        (st.intake.last_accept().is_some_and(|t| t.elapsed() <= self.stale_after), st.intake.last_seq())
+                        let intake = st.core.intake();
+                        (intake.last_accept().is_some_and(|t| t.elapsed() <= self.stale_after), intake.last_seq())
                     };
                     if !fresh {
                         // Lost our sensing: the only safe command is "stay where you are".
-                        lock().intake.counters.stale_commands += 1;
+                        lock().core.counters_mut().stale_commands += 1;
                         let msg = CmdVel {
-                            agent: self.id,
+                            agent: id,
                             seq: seq.unwrap_or(0),
                             stamp_ns: 0,
                             vel: [0.0; 3],
@@ -159,12 +134,12 @@ impl AgentNode {
                     }
                     if last_status.elapsed() >= STATUS_PERIOD {
                         last_status = Instant::now();
-                        let counters = lock().intake.counters;
+                        let counters = lock().core.counters();
                         publish_status(&status_pub, &counters).await;
                     }
                 }
                 _ = &mut shutdown => {
-                    tracing::info!(agent = self.id, counters = ?lock().intake.counters, "agent shutting down");
+                    tracing::info!(agent = id, counters = ?lock().core.counters(), "agent shutting down");
                     break;
                 }
             }
@@ -175,11 +150,11 @@ impl AgentNode {
         let (seq, counters) = {
             let mut st = lock();
             st.stopped = true;
-            (st.intake.last_seq(), st.intake.counters)
+            (st.core.intake().last_seq(), st.core.counters())
         };
         drop(_sub);
         let stop = CmdVel {
-            agent: self.id,
+            agent: id,
             seq: seq.unwrap_or(0),
             stamp_ns: 0,
             vel: [0.0; 3],
@@ -198,8 +173,7 @@ impl AgentNode {
 
 /// What the subscriber callback owns between measurements.
 struct Loop {
-    intake: Intake,
-    watch: BlockedWatch,
+    core: AgentCore,
     /// The last command sent, encoded (re-sent as is for a repeated sequence number).
     buf: Vec<u8>,
     drop_log: DropLog,

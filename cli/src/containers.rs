@@ -9,7 +9,8 @@ use skein_config::Scenario;
 use skein_deploy::compose::{self, ComposeSpec};
 use skein_deploy::images::{self, ImageSpec};
 
-use crate::run::{resolve_gains, ClockArg};
+use crate::run::ClockArg;
+use skein_studies::mission::resolve_gains;
 
 #[derive(Args)]
 pub struct ImagesArgs {

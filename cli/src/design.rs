@@ -1,10 +1,9 @@
 //! `skein design FORMATION --out GAINS` (or `--check`: report whether the graph can work,
 //! write nothing).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::Formation;
 use skein_designer::{design, DesignOptions, GraphSummary, Method, Normalisation, Switching};
@@ -119,7 +118,7 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
         });
     }
     let out = a.out.expect("clap requires --out without --check");
-    match design_to(&formation, &opts, &out) {
+    match skein_studies::mission::design_to(&formation, &opts, &out) {
         Ok(report) => {
             println!("{report}");
             println!("wrote {}", out.display());
@@ -130,17 +129,4 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::FAILURE)
         }
     }
-}
-
-/// Design gains for `formation` and write them to `out`; returns the printable report.
-pub fn design_to(formation: &Formation, opts: &DesignOptions, out: &Path) -> anyhow::Result<String> {
-    let spinner =
-        skein_deploy::progress::Spinner::new(format!("designing gains for {} agents (SDP)", formation.n()));
-    let d = design(formation, opts);
-    spinner.finish();
-    let d = d?;
-    d.gains
-        .write(out)
-        .with_context(|| format!("writing {}", out.display()))?;
-    Ok(d.report.to_string())
 }

@@ -2,15 +2,12 @@
 //! job: `design` to skein-designer, `run` and `demo` to skein-deploy (which starts the
 //! router, the world from skein-sim and one skein-agent process per vehicle).
 
-mod bench;
 mod bench_runtime;
-mod campaign;
 mod containers;
 mod design;
 mod ops;
 mod plot;
 mod run;
-mod study;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,19 +30,19 @@ enum Command {
     /// Design formation gains (the paper's Algorithm 1, an SDP) and write a gains file.
     Design(design::DesignArgs),
     /// Benchmark the gain designer over formation sizes (table + JSON).
-    BenchDesign(bench::BenchArgs),
+    BenchDesign(skein_studies::bench_design::BenchArgs),
     /// Run a scenario as separate processes (lock-step by default) and write DIR/summary.json.
     Run(run::RunArgs),
     /// Run one scenario from many seeds and report convergence, collisions and separations.
-    Sweep(run::SweepArgs),
+    Sweep(skein_studies::sweep::SweepArgs),
     /// Fly many seeded random missions (6-16 agents, random formations and sparse graphs,
     /// random starts, noise) and report collisions, convergence and gridlock.
-    Campaign(campaign::CampaignArgs),
+    Campaign(skein_studies::campaign::CampaignArgs),
     /// Reproduce the paper's robustness claims (noise, dynamics, saturation, scaling and
     /// rotation of u, tilted frames): one lock-step mission per setting, and a table.
-    Robustness(study::RobustnessArgs),
+    Robustness(skein_studies::robustness::RobustnessArgs),
     /// Measure lock-step speed (steps/s, real-time factor) per vehicle model and swarm size.
-    BenchSim(study::BenchArgs),
+    BenchSim(skein_studies::bench_sim::BenchArgs),
     /// Runtime speed and footprint against Zenoh itself: round trips, RSS/threads, compute
     /// per step, lock-step real-time factor up to N = 100, real-time lateness (table + JSON).
     Bench(bench_runtime::BenchArgs),
@@ -81,14 +78,14 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Design(a) => design::main(a),
-        Command::BenchDesign(a) => bench::main(a),
+        Command::BenchDesign(a) => skein_studies::bench_design::main(a),
         Command::Run(a) => run::main(a),
-        Command::Sweep(a) => run::sweep(a),
-        Command::Campaign(a) => campaign::main(a),
+        Command::Sweep(a) => skein_studies::sweep::main(a),
+        Command::Campaign(a) => skein_studies::campaign::main(a),
         Command::Bench(a) => bench_runtime::main(a),
         Command::Demo { out } => run::demo(out),
-        Command::Robustness(a) => study::robustness(a),
-        Command::BenchSim(a) => study::bench(a),
+        Command::Robustness(a) => skein_studies::robustness::main(a),
+        Command::BenchSim(a) => skein_studies::bench_sim::main(a),
         Command::Up(a) => run::up(a),
         Command::Status(a) => ops::status(a),
         Command::Land(a) => ops::act(a, skein_protocol::OperatorAction::Land),

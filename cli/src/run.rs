@@ -7,9 +7,9 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::scenario::ClockMode;
 use skein_config::Scenario;
-use skein_deploy::{run_mission, MissionSpec, ObserverOptions};
-use skein_designer::DesignOptions;
+use skein_deploy::{MissionSpec, ObserverOptions};
 use skein_protocol::Summary;
+use skein_studies::mission::{execute, resolve_gains};
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -32,6 +32,11 @@ pub struct RunArgs {
     /// Restart agents (and the router) that exit before the mission ends.
     #[arg(long)]
     pub restart_crashed: bool,
+    /// Fly the whole closed loop in this one process (world, sensing, every agent's
+    /// controller; no router): the same code and seeds, bit-identical results in lock-step,
+    /// tens of times faster. For research; the process mode is the product.
+    #[arg(long, conflicts_with_all = ["restart_crashed", "live", "tls"])]
+    pub in_process: bool,
     #[command(flatten)]
     pub observe: ObserveArgs,
 }
@@ -122,6 +127,9 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
     };
     let clock = a.clock.map(ClockArg::mode);
     let gains = resolve_gains(&scenario, a.launch.gains, &a.out, a.progress)?;
+    if a.in_process {
+        return in_process(scenario, clock, &gains, &a.out, a.expect_converged);
+    }
     let mut spec = MissionSpec::new(scenario, gains, a.out.clone(), a.launch.swarm.clone());
     spec.port = a.launch.port;
     spec.tls = a.launch.tls;
@@ -132,6 +140,33 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
     let s = execute(spec)?;
     print_summary(&s, &a.out);
     Ok(if a.expect_converged && !s.converged {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// `skein run --in-process`: the closed loop in this process; writes `DIR/summary.json`.
+fn in_process(
+    mut scenario: Scenario,
+    clock: Option<ClockMode>,
+    gains: &Path,
+    out: &Path,
+    expect_converged: bool,
+) -> anyhow::Result<ExitCode> {
+    if let Some(c) = clock {
+        scenario.clock.mode = c;
+    }
+    let o = match skein_harness::run_file(scenario, gains) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("skein run: {e}");
+            return Ok(ExitCode::from(2));
+        }
+    };
+    skein_sim::outputs::write(out, &o.summary, None)?;
+    print_summary(&o.summary, out);
+    Ok(if expect_converged && !o.summary.converged {
         ExitCode::from(3)
     } else {
         ExitCode::SUCCESS
@@ -209,59 +244,7 @@ pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
     })
 }
 
-/// The gains to fly: `--gains`, else the scenario's `gains`, else designed now into
-/// `DIR/gains.json`.
-pub(crate) fn resolve_gains(
-    scenario: &Scenario,
-    gains: Option<PathBuf>,
-    out: &Path,
-    progress: bool,
-) -> anyhow::Result<PathBuf> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    match gains.or_else(|| scenario.gains_path.clone()) {
-        Some(g) => {
-            // Fail here, with the file's own message, rather than in N agent logs.
-            let file = skein_config::GainsFile::load(&g).map_err(|e| anyhow::anyhow!("{e}"))?;
-            if file.agents.len() != scenario.formation.n() {
-                anyhow::bail!(
-                    "{}: has {} agents but the formation has {}",
-                    g.display(),
-                    file.agents.len(),
-                    scenario.formation.n()
-                );
-            }
-            Ok(g)
-        }
-        None => {
-            let p = out.join("gains.json");
-            let report = crate::design::design_to(&scenario.formation, &DesignOptions::default(), &p)
-                .with_context(|| format!("designing gains for {}", scenario.formation_path.display()))?;
-            if progress {
-                println!("  gains designed: {}", report.lines().nth(1).unwrap_or_default());
-            }
-            Ok(p)
-        }
-    }
-}
-
-pub(crate) fn execute(spec: MissionSpec) -> anyhow::Result<Summary> {
-    let out = &spec.run_dir;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    let outcome = rt.block_on(run_mission(spec))?;
-    for (id, how) in &outcome.early_exits {
-        println!("  warning: agent {id} exited early: {how}");
-    }
-    for (who, k) in &outcome.restarts {
-        println!("  warning: the {who} was restarted {k} time(s)");
-    }
-    Ok(outcome.summary)
-}
-
-fn print_summary(s: &Summary, out: &Path) {
+pub fn print_summary(s: &Summary, out: &Path) {
     println!(
         "{}: converged={} formation_error={:.3}% min_separation={:.3} m collisions={} ground_contacts={} \
          agents={} steps={} sim_time={:.1}s wall_time={:.1}s end={}",
@@ -292,83 +275,4 @@ fn print_summary(s: &Summary, out: &Path) {
             out.join(skein_observer::plots::PLOTS_DIR).display()
         );
     }
-}
-
-#[derive(Args)]
-pub struct SweepArgs {
-    /// Scenario file (TOML); its seed is replaced by 1..=SEEDS.
-    pub scenario: PathBuf,
-    /// Number of seeds (missions).
-    #[arg(long, default_value_t = 20)]
-    pub seeds: u64,
-    /// Output directory: one run directory per seed, plus sweep.json.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Run the paper's law (2) exactly (no vertical-offset term).
-    #[arg(long)]
-    pub paper_law: bool,
-}
-
-/// `skein sweep`: the same scenario from many seeds (random starts, yaws, noise), one
-/// mission after the other, with a table and totals.
-pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
-    let mut scenario = match Scenario::load(&a.scenario) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("skein sweep: {e}");
-            return Ok(ExitCode::from(2));
-        }
-    };
-    if a.paper_law {
-        scenario.agent.vertical_term = false;
-    }
-    let gains = resolve_gains(&scenario, None, &a.out, false)?;
-    println!(
-        "{:>5} {:>10} {:>9} {:>9} {:>10} {:>8}",
-        "seed", "converged", "error%", "t_conv_s", "min_sep_m", "collis."
-    );
-    let mut rows = Vec::new();
-    for seed in 1..=a.seeds {
-        let mut sc = scenario.clone();
-        sc.seed = seed;
-        let dir = a.out.join(format!("seed-{seed}"));
-        let s = execute(MissionSpec::new(sc, gains.clone(), dir, "sweep".into()))?;
-        println!(
-            "{:>5} {:>10} {:>9.3} {:>9} {:>10.3} {:>8}",
-            seed,
-            s.converged,
-            s.formation_error * 100.0,
-            s.time_to_converge_s.map_or("-".into(), |t| format!("{t:.1}")),
-            s.min_separation_m,
-            s.collisions
-        );
-        rows.push(s);
-    }
-    let conv = rows.iter().filter(|s| s.converged).count();
-    let collisions: u64 = rows.iter().map(|s| s.collisions).sum();
-    let min_sep = rows
-        .iter()
-        .map(|s| s.min_separation_m)
-        .fold(f64::INFINITY, f64::min);
-    let ground: u64 = rows.iter().map(|s| s.ground_contacts).sum();
-    println!(
-        "converged {conv}/{} | collisions {collisions} | ground contacts {ground} | smallest separation {min_sep:.3} m | law: {}",
-        rows.len(),
-        if a.paper_law { "paper (2)" } else { "paper (2) + vertical-offset term" }
-    );
-    let json = serde_json::json!({
-        "scenario": a.scenario.display().to_string(),
-        "paper_law": a.paper_law,
-        "missions": rows.len(),
-        "converged": conv,
-        "collisions": collisions,
-        "ground_contacts": ground,
-        "min_separation_m": min_sep,
-        "runs": rows,
-    });
-    std::fs::write(
-        a.out.join("sweep.json"),
-        serde_json::to_string_pretty(&json)? + "\n",
-    )?;
-    Ok(ExitCode::SUCCESS)
 }

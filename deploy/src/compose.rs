@@ -3,7 +3,8 @@
 //! ```text
 //! DIR/docker-compose.yml   router, world, sensing (vicon scenarios), observer,
 //!                          agent-0 .. agent-N-1 (one service each)
-//! DIR/mission/             scenario.toml, formation.toml, gains.json (designed on the host)
+//! DIR/mission/             scenario.toml, formation.toml, gains.json (designed on the host),
+//!                          agents/agent-<i>.json (each agent's settings)
 //! DIR/secrets/             router.json5 (ACL), users.txt, <user>.json5 (one login each)
 //! DIR/out/                 summary.json (world), recording.mcap and plots/ (observer)
 //! DIR/swarm.json           how `skein status/land/estop --run DIR` reach the router
@@ -95,7 +96,16 @@ pub fn write(spec: &ComposeSpec) -> anyhow::Result<PathBuf> {
     );
     std::fs::write(mission.join("scenario.toml"), header + &toml::to_string(&table)?)?;
     // Fail now, not inside a container, if the rewritten scenario does not load.
-    Scenario::load(&mission.join("scenario.toml")).map_err(|e| anyhow!("{e}"))?;
+    let scenario = Scenario::load(&mission.join("scenario.toml")).map_err(|e| anyhow!("{e}"))?;
+    // One settings file per agent, with the gains path as the container sees it.
+    for i in 0..n as u32 {
+        crate::mission::write_agent_config(
+            &scenario,
+            i,
+            Path::new("/skein/gains.json"),
+            &mission.join("agents"),
+        )?;
+    }
 
     let secrets = Secrets::generate(n);
     secrets.write(&dir.join("secrets"), &keys, Path::new("/run/skein/users.txt"))?;
@@ -248,15 +258,17 @@ fn compose_yaml(spec: &ComposeSpec, n: usize) -> String {
         false,
     );
     for i in 0..n as u32 {
-        let cmd = bus(crate::mission::agent_args(&spec.scenario, i, "/skein/gains.json"));
+        // Each agent sees its own settings and the gains, nothing else of the mission.
+        let cmd = bus(vec!["--config".into(), "/skein/agent.json".into()]);
         let gains = "./mission/gains.json:/skein/gains.json:ro";
+        let config = format!("./mission/agents/agent-{i}.json:/skein/agent.json:ro");
         client(
             &mut y,
             &format!("agent-{i}"),
             "skein-agent",
             Role::Agent(i),
             cmd,
-            &[gains],
+            &[gains, &config],
             true,
         );
     }

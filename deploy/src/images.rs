@@ -25,7 +25,7 @@ pub const IMAGES: [(&str, &str); 5] = [
 const CRATES: [(&str, &str); 5] = [
     ("skein-deploy", "skein-router"),
     ("skein-sim", "skein-world"),
-    ("skein-sim", "skein-sensing"),
+    ("skein-sensing", "skein-sensing"),
     ("skein-observer", "skein-observer"),
     ("skein-agent", "skein-agent"),
 ];

@@ -6,7 +6,8 @@
 //! - [`router`]: the router process (`skein-router`).
 //! - [`tls`]: the swarm's CA and certificates for mutual TLS (`--tls`).
 //! - [`swarm`]: a running local swarm, member by member (restart, kill, stop).
-//! - [`mission`]: one local mission end to end (`skein run`, `skein up`, `skein demo`).
+//! - [`mission`]: one local mission end to end (`skein run`, `skein up`, `skein demo`):
+//!   plan, start, then [`supervise`] (crashes, faults, Ctrl-C, CPU) until the world ends.
 //! - [`runinfo`]: how tools find a running swarm (`swarm.json`, the `current` pointer).
 //! - [`operator`]: `skein status`, `skein land`, `skein estop`.
 //! - [`faults`]: scripted process faults (kill and restart an agent, restart the router,
@@ -27,6 +28,7 @@ pub mod procs;
 pub mod progress;
 pub mod router;
 pub mod runinfo;
+pub mod supervise;
 pub mod swarm;
 pub mod tls;
 

@@ -4,21 +4,19 @@
 //! faults (`[[faults]]`) are carried out on the way.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail, Context};
-use skein_bus::{zenoh, BusArgs, ENV_PASSWORD, ENV_USER};
+use anyhow::{bail, Context};
+use skein_bus::{BusArgs, ENV_PASSWORD, ENV_USER};
 use skein_config::scenario::{ClockMode, SensingSource};
-use skein_config::Scenario;
-use skein_protocol::{decode, encode, Keys, OperatorAction, OperatorCmd, Summary, WorldState};
+use skein_config::{AgentConfig, Scenario};
+use skein_protocol::{Keys, Summary};
 
 use crate::acl::{Role, Secrets, USERS_FILE};
-use crate::faults::{Action, ProcessFaults};
 use crate::observer::{Observer, ObserverOptions};
 use crate::procs::{binary, free_port, ProcSpec};
-use crate::progress::MissionProgress;
-use crate::runinfo::{self, RunInfo};
+use crate::runinfo;
+use crate::supervise::{supervise, Supervised};
 use crate::swarm::{Member, Swarm, SwarmPlan};
 
 pub struct MissionSpec {
@@ -127,9 +125,6 @@ pub fn cpu_seconds(pid: &str) -> Option<f64> {
     Some(ticks / hz)
 }
 
-/// After this many restarts a member is left down.
-const MAX_RESTARTS: u32 = 10;
-
 /// What gives a local process its login: user and password, and with TLS its config file
 /// in `sdir` (certificate, key and CA).
 fn login_env(secrets: &Secrets, sdir: &Path, role: Role) -> Vec<(String, String)> {
@@ -209,12 +204,17 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
     };
     let agent_bin = binary("skein-agent")?;
     let agents = (0..spec.scenario.formation.n() as u32)
-        .map(|i| {
+        .map(|i| -> anyhow::Result<ProcSpec> {
             let (program, mut args) = match &spec.agent_stand_in {
-                None => (
-                    agent_bin.clone(),
-                    agent_args(&spec.scenario, i, &spec.gains_path.display().to_string()),
-                ),
+                None => {
+                    let gains = std::path::absolute(&spec.gains_path)?;
+                    let dir = std::path::absolute(spec.run_dir.join("agents"))?;
+                    let config = write_agent_config(&spec.scenario, i, &gains, &dir)?;
+                    (
+                        agent_bin.clone(),
+                        vec!["--config".to_owned(), config.display().to_string()],
+                    )
+                }
                 // Bus options first: a stand-in may take a subcommand after them.
                 Some(s) => {
                     let mut args = common.clone();
@@ -225,14 +225,14 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
             if spec.agent_stand_in.is_none() {
                 args.extend(common.iter().cloned());
             }
-            ProcSpec {
+            Ok(ProcSpec {
                 name: format!("agent-{i}"),
                 program,
                 args,
                 envs: creds(Role::Agent(i)),
-            }
+            })
         })
-        .collect();
+        .collect::<anyhow::Result<Vec<_>>>()?;
     Ok(SwarmPlan {
         run_dir: spec.run_dir.clone(),
         router,
@@ -247,54 +247,16 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
     })
 }
 
-/// Agent `i`'s own arguments (no bus options), for local processes and containers alike.
-pub fn agent_args(scenario: &Scenario, i: u32, gains: &str) -> Vec<String> {
-    let mut args = vec![
-        "--id".to_owned(),
-        i.to_string(),
-        "--gains".to_owned(),
-        gains.to_owned(),
-        "--max-speed".to_owned(),
-        scenario.vehicle.max_speed.to_string(),
-        "--stale-after-s".to_owned(),
-        scenario.agent.stale_after_s.to_string(),
-    ];
-    if !scenario.agent.vertical_term {
-        args.push("--paper-law".into());
-    }
-    args.extend(avoidance_args(scenario));
-    args
-}
-
-/// The scenario's `[avoidance]` section as `skein-agent` flags (each agent applies it to
-/// its own measurements; nothing about avoidance is shared at run time).
-pub fn avoidance_args(scenario: &Scenario) -> Vec<String> {
-    let a = &scenario.avoidance;
-    let mut args = vec![
-        "--avoid-mode".to_owned(),
-        a.mode.name().to_owned(),
-        "--avoid-radius".to_owned(),
-        a.radius.to_string(),
-        "--avoid-height".to_owned(),
-        a.height.to_string(),
-        "--avoid-activation".to_owned(),
-        a.activation.to_string(),
-        "--avoid-headings".to_owned(),
-        a.headings.to_string(),
-        "--gridlock-after-s".to_owned(),
-        a.gridlock_after_s.to_string(),
-    ];
-    if !a.enabled {
-        args.push("--no-avoidance".to_owned());
-    }
-    args
-}
-
-/// What the launcher hears on the bus (it is a client with the operator's rights).
-#[derive(Default)]
-struct Heard {
-    state: Option<WorldState>,
-    alive: std::collections::BTreeSet<u32>,
+/// Agent `i`'s settings for this mission, written as `dir/agent-<i>.json` (what
+/// `skein-agent --config` reads; `gains` is the path the agent will see). Returns the
+/// file's path.
+pub fn write_agent_config(scenario: &Scenario, i: u32, gains: &Path, dir: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let p = dir.join(format!("agent-{i}.json"));
+    AgentConfig::from_scenario(scenario, i, gains)
+        .write(&p)
+        .with_context(|| format!("writing {}", p.display()))?;
+    Ok(p)
 }
 
 pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
@@ -345,16 +307,6 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
         startup,
         restarts: swarm.restarts.iter().map(|(m, k)| (m.to_string(), *k)).collect(),
     })
-}
-
-/// What [`supervise`] found.
-struct Supervised {
-    early_exits: Vec<(u32, String)>,
-    startup: Startup,
-    /// The scripted process faults carried out, as they happened.
-    faults_log: Vec<String>,
-    cpu: CpuTimes,
-    cpu_in_flight: Option<(u64, CpuTimes)>,
 }
 
 /// The bus side of a mission, once the router listens: the launcher's own session (with
@@ -424,253 +376,6 @@ async fn finish_observer(o: Observer, world_ok: bool, swarm: &mut Swarm) {
     o.finish(world_ok).await;
 }
 
-/// From start-up to the world's exit: watch, report crashes, restart if asked, carry out
-/// scripted faults, relay Ctrl-C as land / emergency stop.
-async fn supervise(
-    spec: &MissionSpec,
-    keys: &Keys,
-    endpoint: &str,
-    session: &zenoh::Session,
-    swarm: &mut Swarm,
-) -> anyhow::Result<Supervised> {
-    let n = swarm.agents();
-    let heard: Arc<Mutex<Heard>> = Arc::default();
-    let sink = heard.clone();
-    let _state_sub = session
-        .declare_subscriber(keys.world_state())
-        .callback(move |s| {
-            if let Ok(ws) = decode::<WorldState>(&s.payload().to_bytes()) {
-                sink.lock().unwrap().state = Some(ws);
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("subscribe to world state: {e}"))?;
-    let sink = heard.clone();
-    let akeys = keys.clone();
-    let _alive_sub = session
-        .liveliness()
-        .declare_subscriber(keys.alive_all())
-        .history(true)
-        .callback(move |s| {
-            if let Some(id) = akeys.agent_id_of(s.key_expr().as_str()) {
-                let mut h = sink.lock().unwrap();
-                if s.kind() == zenoh::sample::SampleKind::Put {
-                    h.alive.insert(id);
-                } else {
-                    h.alive.remove(&id);
-                }
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("subscribe to liveliness: {e}"))?;
-    let operator = session
-        .declare_publisher(keys.operator())
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .priority(zenoh::qos::Priority::InteractiveHigh)
-        .await
-        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
-
-    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
-    RunInfo {
-        swarm: spec.swarm.clone(),
-        connect: vec![endpoint.to_owned()],
-        operator_config: sdir.join(format!("{}.json5", Role::Operator.user())),
-        observer_config: sdir.join(format!("{}.json5", Role::Observer.user())),
-        agents: n,
-        kind: "local".into(),
-        launcher_pid: Some(std::process::id()),
-    }
-    .write(&spec.run_dir)?;
-    if spec.announce {
-        runinfo::set_current(&spec.run_dir)?;
-    }
-
-    let mut early_exits: Vec<(u32, String)> = Vec::new();
-    let mut startup = Startup::default();
-    let mut pending: Vec<(Member, Instant)> = Vec::new();
-    // Scripted faults are timed on mission time, which runs fast in lock-step: poll often.
-    let period = if spec.scenario.faults.is_empty() { 100 } else { 10 };
-    let mut tick = tokio::time::interval(Duration::from_millis(period));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut progress = MissionProgress::new(&spec.scenario, spec.progress);
-    let mut interrupts = 0u64;
-    let mut faults = ProcessFaults::new(&spec.scenario);
-    let mut scripted_restarts = 0u32;
-    let mut world_cpu = 0.0;
-    let mut cpu_others = CpuTimes::default();
-    let mut cpu_in_flight = None;
-    use tokio::signal::unix::{signal, SignalKind};
-    let mut interrupt = signal(SignalKind::interrupt())?;
-    let mut terminate = signal(SignalKind::terminate())?;
-    loop {
-        let interrupted = tokio::select! {
-            _ = interrupt.recv() => true,
-            _ = terminate.recv() => true,
-            _ = tick.tick() => false,
-        };
-        if interrupted {
-            interrupts += 1;
-            let flying = heard.lock().unwrap().state.is_some();
-            if !flying || interrupts >= 3 {
-                eprintln!("skein: stopping every process");
-                bail!("interrupted before the mission ended");
-            }
-            let action = if interrupts == 1 {
-                OperatorAction::Land
-            } else {
-                OperatorAction::EmergencyStop
-            };
-            eprintln!("skein: {action:?} requested (Ctrl-C again for emergency stop, a third time to kill)");
-            let _ = operator
-                .put(encode(&OperatorCmd {
-                    seq: interrupts,
-                    action,
-                }))
-                .await;
-            continue;
-        }
-        // The world is reaped before its CPU time could be read after the end: poll it.
-        if let Some(c) = swarm.pid(Member::World).and_then(|p| cpu_seconds(&p.to_string())) {
-            world_cpu = c;
-        }
-        if let Some(st) = swarm.world_status() {
-            if !st.success() {
-                bail!(
-                    "the world exited with {st}:\n{}",
-                    swarm.log_tail(Member::World, 15)
-                );
-            }
-            progress.finish();
-            let cpu = CpuTimes {
-                world_s: world_cpu,
-                launcher_s: cpu_seconds("self").unwrap_or(0.0),
-                ..cpu_others
-            };
-            return Ok(Supervised {
-                early_exits,
-                startup,
-                faults_log: faults.log,
-                cpu,
-                cpu_in_flight,
-            });
-        }
-        let cpu_of = |swarm: &Swarm, m: Member| swarm.pid(m).and_then(|p| cpu_seconds(&p.to_string()));
-        cpu_others.agents_s = (0..n as u32)
-            .filter_map(|i| cpu_of(swarm, Member::Agent(i)))
-            .sum::<f64>()
-            .max(cpu_others.agents_s);
-        if let Some(c) = cpu_of(swarm, Member::Router) {
-            cpu_others.router_s = c;
-        }
-        if cpu_in_flight.is_none() {
-            if let Some(step) = heard.lock().unwrap().state.as_ref().map(|ws| ws.step) {
-                cpu_in_flight = Some((
-                    step,
-                    CpuTimes {
-                        world_s: world_cpu,
-                        launcher_s: cpu_seconds("self").unwrap_or(0.0),
-                        ..cpu_others
-                    },
-                ));
-            }
-        }
-        if !faults.is_empty() {
-            let t = heard
-                .lock()
-                .unwrap()
-                .state
-                .as_ref()
-                .map(|ws| ws.t_ns as f64 * 1e-9);
-            if let Some(t) = t {
-                for action in faults.due(t) {
-                    tracing::warn!(?action, t, "fault");
-                    match action {
-                        Action::Kill(i) => swarm.kill(Member::Agent(i)),
-                        Action::Restart(i) => {
-                            scripted_restarts += 1;
-                            swarm.restart_as(
-                                Member::Agent(i),
-                                &format!("agent-{i}-restart-{scripted_restarts}"),
-                            )?;
-                        }
-                        Action::RestartRouter(down_s) => {
-                            swarm.stop(Member::Router, Duration::from_secs(1)).await;
-                            tokio::time::sleep(Duration::from_secs_f64(down_s)).await;
-                            swarm.restart(Member::Router).await?;
-                            tracing::warn!(%endpoint, "router up again");
-                        }
-                        Action::Operator(action) => {
-                            let seq = 1000 + faults.log.len() as u64;
-                            let _ = operator.put(encode(&OperatorCmd { seq, action })).await;
-                        }
-                    }
-                }
-            }
-        }
-        for exit in swarm.exited() {
-            let how = format!("{}; see {}", exit.status, exit.log.display());
-            match exit.who {
-                Member::World => {}
-                _ if exit.intended => {}
-                Member::Sensing => {
-                    eprintln!("skein: the sensing service exited ({how})");
-                }
-                Member::Agent(i) => {
-                    eprintln!("skein: agent {i} exited early ({how})");
-                    early_exits.push((i, how));
-                }
-                Member::Router => {
-                    eprintln!("skein: the router exited ({how})");
-                    if !spec.restart_crashed {
-                        bail!("the router exited during the mission (use --restart-crashed to restart it)");
-                    }
-                }
-            }
-            let restarts = swarm.restarts.get(&exit.who).copied().unwrap_or(0);
-            if spec.restart_crashed && !exit.intended && exit.who != Member::World {
-                if restarts < MAX_RESTARTS {
-                    // Back off: a member that crashes at once should not spin.
-                    let delay = Duration::from_millis(250 << restarts.min(4));
-                    pending.push((exit.who, Instant::now() + delay));
-                } else {
-                    eprintln!("skein: {} crashed {restarts} times; leaving it down", exit.who);
-                }
-            }
-        }
-        let now = Instant::now();
-        for (who, _) in pending.iter().filter(|(_, at)| *at <= now) {
-            swarm.restart(*who).await?;
-            eprintln!(
-                "skein: restarted the {who} (restart {})",
-                swarm.restarts.get(who).copied().unwrap_or(0)
-            );
-        }
-        pending.retain(|(_, at)| *at > now);
-
-        let h = heard.lock().unwrap();
-        if startup.agents_alive_s.is_none() && h.alive.len() >= n {
-            startup.agents_alive_s = Some(spec.t0.elapsed().as_secs_f64());
-        }
-        if startup.mission_start_s.is_none() && h.state.is_some() {
-            let t = spec.t0.elapsed().as_secs_f64();
-            startup.mission_start_s = Some(t);
-            startup.agents_alive_s.get_or_insert(t);
-            if spec.announce || spec.progress {
-                println!(
-                    "  swarm up: {n} agents alive after {:.2} s, mission started after {t:.2} s",
-                    startup.agents_alive_s.unwrap_or(t)
-                );
-            }
-            if spec.announce {
-                announce(&spec.run_dir, endpoint);
-            }
-        }
-        if let Some(ws) = &h.state {
-            progress.update(ws, spec.t0.elapsed());
-        }
-    }
-}
-
 /// Resolves when the router has exited (polls; the router is not ours to await here).
 async fn router_died(swarm: &mut Swarm) {
     loop {
@@ -679,9 +384,4 @@ async fn router_died(swarm: &mut Swarm) {
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-}
-
-fn announce(run_dir: &Path, endpoint: &str) {
-    println!("  router {endpoint}; run directory {}", run_dir.display());
-    println!("  from another terminal: `skein status`, `skein land`, `skein estop`; Ctrl-C here lands");
 }

@@ -148,7 +148,17 @@ impl SensingFaults {
             }
             if delay > 0 {
                 // The measurement taken `delay` steps ago (nothing yet at the very start).
-                let late = h.len().checked_sub(delay + 1).and_then(|k| h.get(k)).cloned();
+                // It is delivered now, so it carries this step's sequence number (the world
+                // waits for the answer to this step), and keeps the time it was taken as its
+                // stamp, as the sensor's own latency does. With its old number, an agent that
+                // answered newer ones would rightly drop it as old.
+                let seq = s.seq;
+                let late = h
+                    .len()
+                    .checked_sub(delay + 1)
+                    .and_then(|k| h.get(k))
+                    .cloned()
+                    .map(|old| Sensing { seq, ..old });
                 if late.is_some() {
                     self.counters.delayed += 1;
                 }
@@ -212,9 +222,11 @@ mod tests {
                 assert!(out.iter().all(Option::is_none), "stalled at {t}");
             }
             if t < 0.5 - 1e-9 {
-                // 0.1 s late = 5 steps; nothing at all for the first 5 steps.
+                // 0.1 s late = 5 steps; nothing at all for the first 5 steps. What arrives
+                // was taken 5 steps ago (its stamp) and answers this step (its number).
                 for o in &out {
-                    assert_eq!(o.as_ref().map(|s| s.seq), k.checked_sub(5));
+                    assert_eq!(o.as_ref().map(|s| s.stamp_ns), k.checked_sub(5));
+                    assert!(o.as_ref().is_none_or(|s| s.seq == k));
                 }
             }
             if (2.0..12.0 - 1e-9).contains(&t) {

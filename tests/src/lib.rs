@@ -40,6 +40,8 @@ pub fn build_binaries() {
                 "-p",
                 "skein-sim",
                 "-p",
+                "skein-sensing",
+                "-p",
                 "skein-deploy",
                 "-p",
                 "skein-observer",

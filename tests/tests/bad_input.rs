@@ -180,20 +180,44 @@ fn broken_gains_files_stop_the_agent_with_one_line() {
     assert_one_line("out-of-range number", agent(&huge, "0"), &huge, "");
     let nofile = dir.join("nope.json");
     assert_one_line("missing file", agent(&nofile, "0"), &nofile, "");
-    // Bad numbers on the command line are refused before anything starts.
-    let (code, err) = run_bin(
-        "skein-agent",
-        &[
-            "--id",
-            "0",
-            "--gains",
-            gains.to_str().unwrap(),
-            "--avoid-radius",
-            "NaN",
-        ],
-    );
-    assert_eq!(code, 2, "{err}");
-    assert!(err.contains("--avoid-radius"), "{err}");
+    // A broken settings file is refused before anything starts, naming file and field.
+    let config = dir.join("agent-0.json");
+    for (text, field) in [
+        (
+            format!(
+                r#"{{"id": 0, "gains": {:?}, "avoidance": {{"radius": -1}}}}"#,
+                gains
+            ),
+            "avoidance.radius",
+        ),
+        (
+            format!(r#"{{"id": 0, "gains": {:?}, "max_speed": 0}}"#, gains),
+            "max_speed",
+        ),
+        (
+            format!(r#"{{"id": 0, "gains": {:?}, "speed": 1}}"#, gains),
+            "speed",
+        ),
+        ("{\"id\": 0".to_owned(), ""),
+    ] {
+        std::fs::write(&config, &text).unwrap();
+        assert_one_line(
+            &format!("agent config {text}"),
+            run_bin(
+                "skein-agent",
+                &[
+                    "--config",
+                    config.to_str().unwrap(),
+                    "--connect",
+                    "tcp/127.0.0.1:1",
+                    "--connect-timeout-s",
+                    "0",
+                ],
+            ),
+            &config,
+            field,
+        );
+    }
 }
 
 #[test]

@@ -3,24 +3,17 @@
 //! the test watches it from outside (a host client on the router's published port) until
 //! the world writes its summary to the mounted volume; then everything is torn down.
 //!
-//! Needs a Docker engine and docker-compose; without them the test says so on stderr and
-//! passes. `SKEIN_TEST_STATIC_IMAGES=1` builds the static-glibc images instead (~10 min
-//! the first time).
+//! Needs a Docker engine and docker-compose, so these tests are ignored by default:
+//! `scripts/test` runs them (`--ignored`) when both answer, and says "SKIPPED" otherwise.
+//! Run without them, they fail with the reason; they never pass without running.
+//! `SKEIN_TEST_STATIC_IMAGES=1` builds the static-glibc images instead (~10 min the first
+//! time).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
 use skein_tests::*;
-
-fn skip(why: &str) {
-    // Straight to the terminal: the test harness captures `eprintln!` of passing tests.
-    let _ = writeln!(
-        std::io::stderr(),
-        "\ncontainers: SKIPPED the compose test: {why}\n"
-    );
-}
 
 struct Project {
     name: String,
@@ -91,17 +84,14 @@ fn alive_from_outside(dir: &Path) -> usize {
         .count()
 }
 
-/// Docker and docker-compose present? Otherwise the reason, already reported.
-fn docker_or_skip() -> bool {
+/// Docker and docker-compose must be there: these tests are only run when asked for.
+fn require_docker() {
     if let Err(why) = skein_deploy::images::docker_available() {
-        skip(&format!("no Docker engine ({why})"));
-        return false;
+        panic!("no Docker engine ({why}): the container tests cannot run here");
     }
     if Command::new("docker-compose").arg("version").output().is_err() {
-        skip("docker-compose is not installed");
-        return false;
+        panic!("docker-compose is not installed: the container tests cannot run here");
     }
-    true
 }
 
 const TAG: &str = "skein-test";
@@ -214,10 +204,9 @@ fn converges_then_down(project: Project, dir: &Path) {
 }
 
 #[test]
+#[ignore = "needs a Docker engine and docker-compose (scripts/test runs it when both are there)"]
 fn compose_pyramid_converges_in_containers() {
-    if !docker_or_skip() {
-        return;
-    }
+    require_docker();
     let _g = heavy();
     build_images();
     let dir = scratch("compose").join("swarm");
@@ -239,10 +228,9 @@ fn compose_pyramid_converges_in_containers() {
 /// The multi-host layout on one machine: agent 4 runs outside the compose project (as on
 /// another host), with the same login file, against the router's published port.
 #[test]
+#[ignore = "needs a Docker engine and docker-compose (scripts/test runs it when both are there)"]
 fn an_agent_outside_the_containers_joins_through_the_published_port() {
-    if !docker_or_skip() {
-        return;
-    }
+    require_docker();
     let _g = heavy();
     build_images();
     let dir = scratch("compose-host").join("swarm");
@@ -264,8 +252,6 @@ fn an_agent_outside_the_containers_joins_through_the_published_port() {
         "4",
         "--gains",
         dir.join("mission/gains.json").to_str().unwrap(),
-        "--max-speed",
-        "0.5",
         "--connect",
         &format!("tcp/127.0.0.1:{port}"),
         "--swarm",

@@ -18,7 +18,7 @@ pub struct Avoidance {
     pub gridlock_after_s: f64,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AvoidanceMode {
     /// Vertical cylinders, exact nearest clear heading (rotation about z).

@@ -10,7 +10,7 @@ use skein_config::scenario::Avoidance;
 use skein_protocol::Measurement;
 
 use crate::frames::to_frame;
-use crate::sensing::Pose;
+use crate::measure::Pose;
 
 /// The region in which other vehicles are reported: a superset of every avoidance mode's
 /// active region, with a margin for motion between two measurements.

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use skein_sim::sensing_node::SensingNode;
+use skein_sensing::node::SensingNode;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -32,7 +32,7 @@ struct Args {
 fn main() -> ExitCode {
     skein_bus::init_logging("info,zenoh=warn");
     let args = Args::parse();
-    let scenario = match skein_sim::load_scenario(&args.scenario, args.seed, args.clock.as_deref()) {
+    let scenario = match skein_sensing::load_scenario(&args.scenario, args.seed, args.clock.as_deref()) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("skein-sensing: {e}");

@@ -5,22 +5,27 @@
 //! cylinder: the formation must be reachable without violating the rule), a sparse graph
 //! (each agent linked to its few nearest, made connected; the designer rejects the graphs
 //! that admit no stabilising gain, and those draws are skipped and counted), random start
-//! positions in the air and sensing noise. Each mission runs as real processes in
-//! lock-step (`skein run`'s machinery), with collision avoidance on. The table reports
-//! collisions (centres closer than 2 x vehicle radius), convergence, gridlock and the
-//! smallest separation seen.
+//! positions in the air and sensing noise. Each mission runs in lock-step with collision
+//! avoidance on, as real processes (`skein run`'s machinery) or, with `--in-process`, in
+//! this process on `--jobs` threads (bit-identical outcomes, tens of times faster). The
+//! table reports collisions (centres closer than 2 x vehicle radius), convergence,
+//! gridlock, the smallest separation seen and the time to converge, overall and by size.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
 
 use anyhow::Context;
 use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use skein_config::{Formation, Scenario};
-use skein_deploy::{run_mission, MissionSpec, ObserverOptions};
+use skein_config::Scenario;
 use skein_designer::{design, DesignOptions};
 use skein_protocol::Summary;
+
+use crate::mission::{fly, Mode};
 
 #[derive(Args)]
 pub struct CampaignArgs {
@@ -45,6 +50,13 @@ pub struct CampaignArgs {
     /// Formation-phase length (simulated seconds); missions end earlier once converged.
     #[arg(long, default_value_t = 120.0)]
     pub duration_s: f64,
+    /// Fly every mission in this process (the closed loop without processes or router).
+    #[arg(long)]
+    pub in_process: bool,
+    /// In-process: missions flown at once (default: one per core). Process missions are
+    /// flown one at a time, since each already uses every core.
+    #[arg(long)]
+    pub jobs: Option<usize>,
 }
 
 /// One drawn mission, before it is flown.
@@ -175,11 +187,97 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
 }
 
 struct Row {
-    k: u64,
     seed: u64,
     n: usize,
     edges: usize,
     s: Summary,
+}
+
+/// What became of one draw.
+enum Attempt {
+    /// The designer found no stabilising gain for the drawn graph: skipped, as a user would.
+    Rejected,
+    /// The mission could not run (a failure of the stack, not a skip).
+    Failed(String),
+    Flown(Row),
+}
+
+/// Draw, design and fly the mission of `seed`.
+fn attempt(a: &CampaignArgs, seed: u64) -> anyhow::Result<Attempt> {
+    // Desired points at least this far apart horizontally, or this far vertically: outside
+    // each other's safety cylinder (radius 0.45, height 1.0) by a margin.
+    let (h_gap, v_gap) = (0.7, 0.8);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = rng.gen_range(a.min_agents..=a.max_agents);
+    let dr = draw(&mut rng, n, h_gap, v_gap);
+    let dir = a.out.join(format!("seed-{seed}"));
+    let scenario_path = write_files(&dir, seed, seed, &dr, a)?;
+    let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let gains = match design(&scenario.formation, &DesignOptions::default()) {
+        Ok(d) => d.gains,
+        Err(e) => {
+            std::fs::write(dir.join("rejected.txt"), format!("{e}\n"))?;
+            let _ = std::fs::rename(&dir, a.out.join(format!("rejected-seed-{seed}")));
+            return Ok(Attempt::Rejected);
+        }
+    };
+    let gains_path = dir.join("gains.json");
+    gains.write(&gains_path)?;
+    let mode = Mode::from_flag(a.in_process);
+    match fly(scenario, &gains_path, &dir.join("run"), mode) {
+        Ok(s) => Ok(Attempt::Flown(Row {
+            seed,
+            n,
+            edges: dr.edges.len(),
+            s,
+        })),
+        Err(e) => Ok(Attempt::Failed(format!("seed {seed}: {e:#}"))),
+    }
+}
+
+fn print_row(k: usize, r: &Row) {
+    let s = &r.s;
+    println!(
+        "{:>4} {:>5} {:>3} {:>5} {:>9} {:>8.3} {:>8} {:>9.3} {:>7} {:>8}",
+        k,
+        r.seed,
+        r.n,
+        r.edges,
+        s.converged,
+        s.formation_error * 100.0,
+        s.time_to_converge_s.map_or("-".into(), |t| format!("{t:.1}")),
+        s.min_separation_m,
+        s.collisions,
+        s.gridlock
+    );
+}
+
+/// Quantile `p` of sorted values (NaN for none).
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+/// One line of the table for a group of missions.
+fn band_line(label: &str, rows: &[&Row]) -> String {
+    let m = rows.len();
+    let conv = rows.iter().filter(|r| r.s.converged).count();
+    let grid = rows.iter().filter(|r| r.s.gridlock).count();
+    let collisions: u64 = rows.iter().map(|r| r.s.collisions).sum();
+    let min_sep = rows
+        .iter()
+        .map(|r| r.s.min_separation_m)
+        .fold(f64::INFINITY, f64::min);
+    let mut t: Vec<f64> = rows.iter().filter_map(|r| r.s.time_to_converge_s).collect();
+    t.sort_by(f64::total_cmp);
+    format!(
+        "| {label} | {m} | {conv} ({:.1}%) | {collisions} | {min_sep:.3} m | {grid} | {:.1} s | {:.1} s |",
+        100.0 * conv as f64 / m.max(1) as f64,
+        quantile(&t, 0.5),
+        quantile(&t, 0.95),
+    )
 }
 
 pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
@@ -188,13 +286,14 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(2));
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    // Desired points at least this far apart horizontally, or this far vertically: outside
-    // each other's safety cylinder (radius 0.45, height 1.0) by a margin.
-    let (h_gap, v_gap) = (0.7, 0.8);
+    let mode = Mode::from_flag(a.in_process);
+    let jobs = match mode {
+        Mode::Processes => 1,
+        Mode::InProcess => a
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1),
+    };
     println!(
         "{:>4} {:>5} {:>3} {:>5} {:>9} {:>8} {:>8} {:>9} {:>7} {:>8}",
         "k", "seed", "n", "edges", "converged", "error%", "t_conv", "min_sep", "collis", "gridlock"
@@ -202,73 +301,62 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
     let mut rows: Vec<Row> = Vec::new();
     let mut rejected = 0u64;
     let mut failed: Vec<String> = Vec::new();
-    let mut k = 0u64;
-    let mut attempt = 0u64;
+    let mut next_seed = a.seed;
     let wall0 = std::time::Instant::now();
+    // Draws are independent: fly them in batches of `jobs` threads, then take the results
+    // in seed order, so the table is the same whatever the number of jobs.
     while (rows.len() as u64) < a.missions {
-        let seed = a.seed + attempt;
-        attempt += 1;
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = rng.gen_range(a.min_agents..=a.max_agents);
-        let dr = draw(&mut rng, n, h_gap, v_gap);
-        let dir = a.out.join(format!("mission-{k:03}"));
-        let scenario_path = write_files(&dir, k, seed, &dr, &a)?;
-        let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let formation: &Formation = &scenario.formation;
-        let gains = match design(formation, &DesignOptions::default()) {
-            Ok(d) => d.gains,
-            Err(e) => {
-                // Not stabilisable (or degenerate): skip this draw, as a user would.
-                rejected += 1;
-                std::fs::write(dir.join("rejected.txt"), format!("{e}\n"))?;
-                let _ = std::fs::rename(&dir, a.out.join(format!("rejected-seed-{seed}")));
-                continue;
-            }
+        let want = a.missions - rows.len() as u64;
+        let batch = if jobs == 1 {
+            1
+        } else {
+            (want as usize).clamp(jobs, 4 * jobs) as u64
         };
-        let gains_path = dir.join("gains.json");
-        gains.write(&gains_path)?;
-        let mut spec = MissionSpec::new(scenario, gains_path, dir.clone(), format!("campaign{k}"));
-        // Hundreds of missions: no recorder next to them (CPU and disk).
-        spec.observer = ObserverOptions::off();
-        let s = match rt.block_on(run_mission(spec)) {
-            Ok(o) => o.summary,
-            Err(e) => {
-                // A mission that could not run is a failure of the stack, not a skip.
-                let msg = format!("mission {k} (seed {seed}): {e:#}");
-                eprintln!("skein campaign: {msg}");
-                failed.push(msg);
-                k += 1;
-                continue;
+        let seeds: Vec<u64> = (next_seed..next_seed + batch).collect();
+        next_seed += batch;
+        let results: Mutex<Vec<(u64, anyhow::Result<Attempt>)>> = Mutex::new(Vec::new());
+        let cursor = AtomicU64::new(0);
+        std::thread::scope(|scope| {
+            for _ in 0..jobs.min(seeds.len()) {
+                scope.spawn(|| loop {
+                    let i = cursor.fetch_add(1, Ordering::Relaxed) as usize;
+                    let Some(&seed) = seeds.get(i) else { break };
+                    let r = attempt(&a, seed);
+                    results.lock().unwrap_or_else(|e| e.into_inner()).push((seed, r));
+                });
             }
-        };
-        println!(
-            "{:>4} {:>5} {:>3} {:>5} {:>9} {:>8.3} {:>8} {:>9.3} {:>7} {:>8}",
-            k,
-            seed,
-            n,
-            dr.edges.len(),
-            s.converged,
-            s.formation_error * 100.0,
-            s.time_to_converge_s.map_or("-".into(), |t| format!("{t:.1}")),
-            s.min_separation_m,
-            s.collisions,
-            s.gridlock
-        );
-        rows.push(Row {
-            k,
-            seed,
-            n,
-            edges: dr.edges.len(),
-            s,
         });
-        k += 1;
+        let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+        results.sort_by_key(|(seed, _)| *seed);
+        for (_, r) in results {
+            if rows.len() as u64 >= a.missions {
+                break;
+            }
+            match r? {
+                Attempt::Rejected => rejected += 1,
+                Attempt::Failed(msg) => {
+                    eprintln!("skein campaign: {msg}");
+                    failed.push(msg);
+                }
+                Attempt::Flown(row) => {
+                    print_row(rows.len(), &row);
+                    rows.push(row);
+                }
+            }
+        }
+        if !failed.is_empty() && failed.len() as u64 >= a.missions {
+            break;
+        }
     }
+    let wall = wall0.elapsed().as_secs_f64();
+    let all: Vec<&Row> = rows.iter().collect();
     let m = rows.len() as f64;
     let conv = rows.iter().filter(|r| r.s.converged).count();
     let grid = rows.iter().filter(|r| r.s.gridlock).count();
     let grid_any = rows.iter().filter(|r| r.s.gridlock_events > 0).count();
     let colliding = rows.iter().filter(|r| r.s.collisions > 0).count();
     let collisions: u64 = rows.iter().map(|r| r.s.collisions).sum();
+    let ground: u64 = rows.iter().map(|r| r.s.ground_contacts).sum();
     let min_sep = rows
         .iter()
         .map(|r| r.s.min_separation_m)
@@ -276,52 +364,76 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
     let late: u64 = rows.iter().map(|r| r.s.late_steps).sum();
     let mut t_conv: Vec<f64> = rows.iter().filter_map(|r| r.s.time_to_converge_s).collect();
     t_conv.sort_by(f64::total_cmp);
-    let median = t_conv.get(t_conv.len() / 2).copied().unwrap_or(f64::NAN);
-    let wall = wall0.elapsed().as_secs_f64();
+    let (median, p95) = (quantile(&t_conv, 0.5), quantile(&t_conv, 0.95));
+    let mut bands = String::from(
+        "| agents | missions | converged | collisions | smallest separation | gridlock | median t_conv | p95 t_conv |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    // Size bands of at most 5 agents each.
+    let mut lo = a.min_agents;
+    while lo <= a.max_agents {
+        let hi = (lo + 4).min(a.max_agents);
+        let band: Vec<&Row> = rows.iter().filter(|r| (lo..=hi).contains(&r.n)).collect();
+        if !band.is_empty() {
+            bands.push_str(&band_line(&format!("{lo}-{hi}"), &band));
+            bands.push('\n');
+        }
+        lo = hi + 1;
+    }
+    bands.push_str(&band_line("all", &all));
+    bands.push('\n');
     let table = format!(
         "| quantity | value |\n|---|---|\n\
          | missions flown | {} ({} designer rejections skipped, {} failed to run) |\n\
          | agents per mission | {}..={} |\n\
+         | law | paper's law (2) + Skein's vertical-offset term |\n\
          | avoidance | {} |\n\
+         | mode | {} |\n\
          | collisions (centres < 2 x 0.1 m) | **{collisions}** in {colliding} missions |\n\
+         | ground contacts | {ground} |\n\
          | smallest separation seen | {min_sep:.3} m |\n\
          | converged (error < 1%) | {conv}/{} ({:.1}%) |\n\
          | gridlock at the end | {grid}/{} ({:.1}%) |\n\
          | gridlock at some point | {grid_any}/{} |\n\
-         | median time to converge | {median:.1} s (simulated) |\n\
+         | time to converge (simulated) | median {median:.1} s, p95 {p95:.1} s |\n\
          | lock-step late steps | {late} |\n\
-         | wall time | {:.0} s |\n",
+         | wall time | {wall:.0} s ({} job(s)) |\n\n{bands}",
         rows.len(),
         rejected,
         failed.len(),
         a.min_agents,
         a.max_agents,
         a.avoidance,
+        mode.name(),
         rows.len(),
-        100.0 * conv as f64 / m,
+        100.0 * conv as f64 / m.max(1.0),
         rows.len(),
-        100.0 * grid as f64 / m,
+        100.0 * grid as f64 / m.max(1.0),
         rows.len(),
-        wall
+        jobs,
     );
     println!("\n{table}");
     let runs: Vec<serde_json::Value> = rows
         .iter()
-        .map(|r| {
+        .enumerate()
+        .map(|(k, r)| {
             serde_json::json!({
-                "mission": r.k, "seed": r.seed, "agents": r.n, "edges": r.edges,
+                "mission": k, "seed": r.seed, "agents": r.n, "edges": r.edges,
                 "converged": r.s.converged, "formation_error": r.s.formation_error,
                 "time_to_converge_s": r.s.time_to_converge_s, "min_separation_m": r.s.min_separation_m,
-                "collisions": r.s.collisions, "gridlock": r.s.gridlock, "gridlock_events": r.s.gridlock_events,
+                "collisions": r.s.collisions, "ground_contacts": r.s.ground_contacts,
+                "gridlock": r.s.gridlock, "gridlock_events": r.s.gridlock_events,
                 "late_steps": r.s.late_steps, "wall_time_s": r.s.wall_time_s,
+                "final_positions": r.s.final_positions,
             })
         })
         .collect();
     let json = serde_json::json!({
         "missions": rows.len(), "rejected": rejected, "failed": failed,
-        "avoidance": a.avoidance, "converged": conv, "gridlock": grid, "gridlock_any": grid_any,
-        "collisions": collisions, "missions_with_collisions": colliding,
-        "min_separation_m": min_sep, "median_time_to_converge_s": median,
+        "avoidance": a.avoidance, "mode": mode.name(), "jobs": jobs,
+        "converged": conv, "gridlock": grid, "gridlock_any": grid_any,
+        "collisions": collisions, "missions_with_collisions": colliding, "ground_contacts": ground,
+        "min_separation_m": min_sep, "median_time_to_converge_s": median, "p95_time_to_converge_s": p95,
         "wall_time_s": wall, "runs": runs,
     });
     std::fs::write(

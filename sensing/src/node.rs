@@ -6,7 +6,7 @@
 //!   the frame's latency); measurements go out at `sensing.rate_hz` on this host's clock.
 //! - Lock-step (the simulator): the world sends a [`SimTick`] after the frames of step k;
 //!   the service takes those frames in at step k's time, measures if the sensing rate says
-//!   so, publishes with `seq = k`, and answers with a [`SensingTick`] naming the agents it
+//!   so, publishes with `seq = k`, and answers with a [`skein_protocol::SensingTick`] naming the agents it
 //!   measured. The world then waits for exactly those agents' commands. Everything is driven
 //!   by the world's step clock, so a seeded run repeats exactly.
 
@@ -14,18 +14,14 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use skein_bus::zenoh;
 use skein_config::scenario::ClockMode;
 use skein_config::Scenario;
-use skein_protocol::{decode, encode, Keys, MocapFrame, SensingStatus, SensingTick, SimTick};
+use skein_protocol::{decode, encode, Keys, MocapFrame, SensingStatus, SimTick};
 use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 
-use crate::nearby::NearbyRange;
-use crate::sensing::{MeasureOpts, RateGate};
-use crate::tracker::Tracker;
+use crate::service::{SensingService, TickKind};
 
 pub struct SensingNode {
     pub scenario: Scenario,
@@ -51,17 +47,7 @@ impl SensingNode {
         let keys = Keys::new(&self.bus.swarm)?;
         let session = self.bus.open_fanout().await?;
         let lockstep = sc.clock.mode == ClockMode::Lockstep;
-        let neighbors: Vec<Vec<u32>> = (0..n)
-            .map(|i| sc.formation.neighbors(i).into_iter().map(|j| j as u32).collect())
-            .collect();
-        // The service adds no noise of its own (config refuses sensing.noise_std here).
-        let opts = MeasureOpts::from_config(&sc.sensing);
-        let mut tracker = Tracker::new(n, &sc.mocap, &sc.sensing);
-        // Every vehicle near an agent is reported for its collision avoidance.
-        let nearby = NearbyRange::for_avoidance(&sc.avoidance);
-        // Dropout draws: a stream of their own, seeded by the scenario.
-        let mut rng = ChaCha8Rng::seed_from_u64(sc.seed);
-        rng.set_stream(3);
+        let mut svc = SensingService::new(sc);
 
         let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
         let ftx = tx.clone();
@@ -131,7 +117,6 @@ impl SensingNode {
 
         let t0 = Instant::now();
         let rate_hz = sc.sensing.rate_hz.unwrap_or(sc.clock.rate_hz);
-        let mut gate = RateGate::new(sc.sensing.rate_hz);
         let mut ticker = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut status_timer = tokio::time::interval(STATUS_PERIOD);
@@ -140,8 +125,7 @@ impl SensingNode {
         let mut frames_received: u64 = 0;
         let mut buffered: VecDeque<MocapFrame> = VecDeque::new();
         let mut seq: u64 = 0;
-        // Lock-step: the last step answered, its encoded measurements and its answer.
-        let mut last_step: Option<u64> = None;
+        // Lock-step: the last step's encoded measurements and its answer.
         let mut cached: Vec<Option<Vec<u8>>> = vec![None; n];
         let mut cached_tick: Vec<u8> = Vec::new();
         let mut subscribed = vec![false; n];
@@ -157,14 +141,14 @@ impl SensingNode {
                     // Real time: measure on our own clock.
                     let now = t0.elapsed().as_secs_f64();
                     let stamp = (now * 1e9) as u64;
-                    for s in tracker.measure(now, seq, stamp, &neighbors, &opts, nearby, &mut rng) {
+                    for s in svc.measure(now, seq, stamp) {
                         let _ = pubs[s.agent as usize].put(encode(&s)).await;
                     }
                     seq += 1;
                     continue;
                 }
                 _ = status_timer.tick() => {
-                    let _ = status_pub.put(encode(&tracker.status)).await;
+                    let _ = status_pub.put(encode(&svc.status())).await;
                     continue;
                 }
                 _ = &mut shutdown => break,
@@ -174,9 +158,9 @@ impl SensingNode {
                     frames_received += 1;
                     match f {
                         Ok(f) if lockstep => buffered.push_back(f),
-                        Ok(f) => tracker.ingest(&f, at.duration_since(t0).as_secs_f64()),
+                        Ok(f) => svc.ingest(&f, at.duration_since(t0).as_secs_f64()),
                         Err(e) => {
-                            tracker.status.frames_malformed += 1;
+                            svc.note_malformed();
                             drops += 1;
                             if drops <= 5 || drops % 1000 == 0 {
                                 tracing::warn!(count = drops, "dropped mocap frame: {e}");
@@ -191,21 +175,24 @@ impl SensingNode {
                     );
                 }
                 Event::Tick(tick) => {
-                    if last_step == Some(tick.step) {
-                        // The world is missing an answer: send the same bytes again.
-                        for i in 0..n {
-                            if tick.resend.is_empty() || tick.resend.contains(&(i as u32)) {
-                                if let Some(b) = &cached[i] {
-                                    let _ = pubs[i].put(b.as_slice()).await;
+                    match svc.classify(tick.step) {
+                        TickKind::Repeat => {
+                            // The world is missing an answer: send the same bytes again.
+                            for i in 0..n {
+                                if tick.resend.is_empty() || tick.resend.contains(&(i as u32)) {
+                                    if let Some(b) = &cached[i] {
+                                        let _ = pubs[i].put(b.as_slice()).await;
+                                    }
                                 }
                             }
+                            let _ = tick_pub.put(cached_tick.as_slice()).await;
+                            continue;
                         }
-                        let _ = tick_pub.put(cached_tick.as_slice()).await;
-                        continue;
-                    }
-                    if last_step.is_some_and(|l| tick.step < l) {
-                        tracing::warn!(step = tick.step, last = ?last_step, "tick from the past ignored");
-                        continue;
+                        TickKind::Past => {
+                            tracing::warn!(step = tick.step, "tick from the past ignored");
+                            continue;
+                        }
+                        TickKind::New => {}
                     }
                     // Every frame of this step must be in before we measure.
                     let deadline = Instant::now() + FRAME_WAIT;
@@ -216,7 +203,7 @@ impl SensingNode {
                                 frames_received += 1;
                                 match f {
                                     Ok(f) => buffered.push_back(f),
-                                    Err(_) => tracker.status.frames_malformed += 1,
+                                    Err(_) => svc.note_malformed(),
                                 }
                             }
                             Ok(Some(Event::Tick(_))) => {}
@@ -231,17 +218,9 @@ impl SensingNode {
                             }
                         }
                     }
-                    let now = tick.t_ns as f64 * 1e-9;
-                    while let Some(f) = buffered.pop_front() {
-                        tracker.ingest(&f, now);
-                    }
-                    let out = if gate.due(now) {
-                        tracker.measure(now, tick.step, tick.t_ns, &neighbors, &opts, nearby, &mut rng)
-                    } else {
-                        Vec::new()
-                    };
+                    let (out, answer) = svc.step(tick.step, tick.t_ns, buffered.iter());
+                    buffered.clear();
                     cached.iter_mut().for_each(|c| *c = None);
-                    let mut measured = Vec::with_capacity(out.len());
                     for s in &out {
                         let i = s.agent as usize;
                         if !subscribed[i] {
@@ -251,22 +230,16 @@ impl SensingNode {
                         let bytes = encode(s);
                         let _ = pubs[i].put(bytes.as_slice()).await;
                         cached[i] = Some(bytes);
-                        measured.push(s.agent);
                     }
-                    cached_tick = encode(&SensingTick {
-                        step: tick.step,
-                        measured,
-                        status: tracker.status,
-                    });
+                    cached_tick = encode(&answer);
                     let _ = tick_pub.put(cached_tick.as_slice()).await;
-                    last_step = Some(tick.step);
                 }
             }
         }
-        tracing::info!(status = ?tracker.status, "sensing service shutting down");
-        let _ = status_pub.put(encode(&tracker.status)).await;
+        tracing::info!(status = ?svc.status(), "sensing service shutting down");
+        let _ = status_pub.put(encode(&svc.status())).await;
         let _ = session.close().await;
-        Ok(tracker.status)
+        Ok(svc.status())
     }
 }
 

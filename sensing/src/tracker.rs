@@ -21,8 +21,8 @@ use skein_config::scenario::{Mocap, Sensing as SensingCfg};
 use skein_protocol::{MocapFrame, Sensing, SensingStatus};
 
 use crate::frames::{frame_rotation, quat_xyzw};
+use crate::measure::{measure_neighbors, MeasureOpts, Pose};
 use crate::nearby::{add_nearby, NearbyRange};
-use crate::sensing::{measure_neighbors, MeasureOpts, Pose};
 
 /// Jumps up to this much beyond `max_jump_speed * dt` are noise, not outliers (m).
 const JUMP_SLACK_M: f64 = 0.01;
@@ -71,7 +71,7 @@ impl Tracker {
 
     fn plausible(&self, from: &Sample, to: &Sample) -> bool {
         let dt = to.vendor_us.saturating_sub(from.vendor_us) as f64 * 1e-6;
-        let d = crate::metrics::dist(&from.pose.pos, &to.pose.pos);
+        let d = skein_config::geometry::dist(&from.pose.pos, &to.pose.pos);
         d <= self.max_jump_speed * dt + JUMP_SLACK_M
     }
 

@@ -1,0 +1,159 @@
+//! The sensing service's logic, without the bus: what it measures, when, and what it
+//! answers a lock-step tick with. [`crate::node`] feeds it from Zenoh; the in-process mode
+//! (`skein-harness`) feeds it directly. Both therefore measure the same thing from the same
+//! frames with the same random draws, which is what makes the two modes agree bit for bit.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use skein_config::Scenario;
+use skein_protocol::{MocapFrame, Sensing, SensingStatus, SensingTick};
+
+use crate::measure::{MeasureOpts, RateGate};
+use crate::nearby::NearbyRange;
+use crate::tracker::Tracker;
+
+pub struct SensingService {
+    tracker: Tracker,
+    /// `neighbors[i]`: whom agent i measures (its sensing-graph neighbours).
+    neighbors: Vec<Vec<u32>>,
+    opts: MeasureOpts,
+    /// Every vehicle near an agent is reported for its collision avoidance.
+    nearby: Option<NearbyRange>,
+    /// Dropout draws: a stream of their own, seeded by the scenario.
+    rng: ChaCha8Rng,
+    gate: RateGate,
+    /// Lock-step: the last step answered.
+    last_step: Option<u64>,
+}
+
+/// What a lock-step tick asks of the service.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TickKind {
+    /// A step not seen before: take in its frames and measure.
+    New,
+    /// The step just answered again: the world is missing an answer, so re-send it.
+    Repeat,
+    /// A step before the last one answered (a late duplicate): ignore it.
+    Past,
+}
+
+impl SensingService {
+    pub fn new(sc: &Scenario) -> SensingService {
+        let n = sc.formation.n();
+        let mut rng = ChaCha8Rng::seed_from_u64(sc.seed);
+        rng.set_stream(3);
+        SensingService {
+            tracker: Tracker::new(n, &sc.mocap, &sc.sensing),
+            neighbors: (0..n)
+                .map(|i| sc.formation.neighbors(i).into_iter().map(|j| j as u32).collect())
+                .collect(),
+            // The service adds no noise of its own (config refuses sensing.noise_std here).
+            opts: MeasureOpts::from_config(&sc.sensing),
+            nearby: NearbyRange::for_avoidance(&sc.avoidance),
+            rng,
+            gate: RateGate::new(sc.sensing.rate_hz),
+            last_step: None,
+        }
+    }
+
+    pub fn n(&self) -> usize {
+        self.neighbors.len()
+    }
+
+    pub fn status(&self) -> SensingStatus {
+        self.tracker.status
+    }
+
+    /// A frame that could not be decoded.
+    pub fn note_malformed(&mut self) {
+        self.tracker.status.frames_malformed += 1;
+    }
+
+    /// Real time: take in a frame as it arrives (`recv_s` on this host's clock).
+    pub fn ingest(&mut self, frame: &MocapFrame, recv_s: f64) {
+        self.tracker.ingest(frame, recv_s);
+    }
+
+    /// Real time: every agent's measurement now.
+    pub fn measure(&mut self, now_s: f64, seq: u64, stamp_ns: u64) -> Vec<Sensing> {
+        self.tracker.measure(
+            now_s,
+            seq,
+            stamp_ns,
+            &self.neighbors,
+            &self.opts,
+            self.nearby,
+            &mut self.rng,
+        )
+    }
+
+    /// Lock-step: how to treat a tick for `step`.
+    pub fn classify(&self, step: u64) -> TickKind {
+        match self.last_step {
+            Some(l) if l == step => TickKind::Repeat,
+            Some(l) if step < l => TickKind::Past,
+            _ => TickKind::New,
+        }
+    }
+
+    /// Lock-step, a new step: take in the step's frames at the step's time, measure if the
+    /// sensing rate says so (each measurement carries `seq = step`), and say whom it
+    /// measured. The world then waits for exactly those agents' commands.
+    pub fn step<'a>(
+        &mut self,
+        step: u64,
+        t_ns: u64,
+        frames: impl IntoIterator<Item = &'a MocapFrame>,
+    ) -> (Vec<Sensing>, SensingTick) {
+        let now = t_ns as f64 * 1e-9;
+        for f in frames {
+            self.tracker.ingest(f, now);
+        }
+        let out = if self.gate.due(now) {
+            self.measure(now, step, t_ns)
+        } else {
+            Vec::new()
+        };
+        self.last_step = Some(step);
+        let tick = SensingTick {
+            step,
+            measured: out.iter().map(|s| s.agent).collect(),
+            status: self.tracker.status,
+        };
+        (out, tick)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_new_then_repeated_then_past() {
+        let dir = std::env::temp_dir().join(format!("skein-sensing-svc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("f.toml"),
+            "name='l'\npoints=[[0,0,0],[1,0,0],[2,0,0]]\nedges=[[0,1],[1,2],[0,2]]\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("s.toml"),
+            "formation='f.toml'\nduration_s=1\n[start]\npositions=[[0,0,0],[1,0,0],[2,0,0]]\n\
+             [vehicle]\nmax_speed=0.5\nradius=0.1\n[sensing]\nsource='vicon'\n",
+        )
+        .unwrap();
+        let sc = Scenario::load(&dir.join("s.toml")).unwrap();
+        let mut svc = SensingService::new(&sc);
+        assert_eq!(svc.classify(0), TickKind::New);
+        // No frame yet: nobody can be measured, and the tick says so.
+        let (out, tick) = svc.step(0, 0, []);
+        assert!(out.is_empty());
+        assert!(tick.measured.is_empty());
+        assert_eq!(svc.classify(0), TickKind::Repeat);
+        assert_eq!(svc.classify(1), TickKind::New);
+        let (_, t1) = svc.step(1, 20_000_000, []);
+        assert_eq!(t1.step, 1);
+        assert_eq!(svc.classify(0), TickKind::Past);
+    }
+}
