@@ -306,7 +306,7 @@ mod tests {
         ));
         // Every single-byte garbage payload and every truncation decodes to an error, not a panic.
         for b in 0..=255u8 {
-            let _ = decode::<Sensing>(&[b; 7]);
+            assert!(decode::<Sensing>(&[b; 7]).is_err(), "[{b}; 7] decoded");
         }
         for cut in 0..good.len() {
             assert!(decode::<Sensing>(&good[..cut]).is_err());

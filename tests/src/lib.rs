@@ -29,23 +29,10 @@ pub fn build_binaries() {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let st = Command::new(cargo)
             .current_dir(root())
-            .args([
-                "build",
-                "--release",
-                "--bins",
-                "-p",
-                "skein-cli",
-                "-p",
-                "skein-agent",
-                "-p",
-                "skein-sim",
-                "-p",
-                "skein-sensing",
-                "-p",
-                "skein-deploy",
-                "-p",
-                "skein-observer",
-            ])
+            // The whole workspace's binaries: the same package set as `cargo test
+            // --workspace`, so cargo resolves the same features and reuses what that build
+            // made, instead of building zenoh a second time for a subset.
+            .args(["build", "--release", "--workspace", "--bins"])
             .status()
             .expect("run cargo build");
         assert!(st.success(), "building the Skein binaries failed");

@@ -61,6 +61,12 @@ fn world_drops_and_counts_bad_commands_and_flies_on() {
         ("agent-1", keys.cmd_vel(9), encode(&CmdVel { agent: 9, ..good })),
         ("operator", keys.operator(), b"land now please".to_vec()),
     ];
+    // Send once the world flies (its first state heard), so the payloads meet the flight
+    // loop, not the wait for agents.
+    assert!(
+        wait_until(Duration::from_secs(60), || !rec.states.lock().unwrap().is_empty()),
+        "the world never published a state"
+    );
     let mut sessions = std::collections::BTreeMap::new();
     // Send as soon as the world listens on each key (a lock-step mission is over in a
     // couple of seconds), so every payload arrives while it runs.
@@ -78,13 +84,17 @@ fn world_drops_and_counts_bad_commands_and_flies_on() {
         );
         p.put(bytes).wait().unwrap();
     }
-    let flying = rec
-        .states
-        .lock()
-        .unwrap()
-        .last()
-        .is_none_or(|w| !matches!(w.phase, Phase::Landing | Phase::Done));
-    assert!(flying, "the mission was over before the last payload was sent");
+    // The world must have been heard, and not yet landing: otherwise the payloads may have
+    // met a world that was no longer listening, and the counts below would say little.
+    let last_phase = rec.states.lock().unwrap().last().map(|w| w.phase);
+    assert!(
+        last_phase.is_some(),
+        "no world state was recorded by the time the last payload went out"
+    );
+    assert!(
+        !matches!(last_phase, Some(Phase::Landing | Phase::Done)),
+        "the mission was over before the last payload was sent ({last_phase:?})"
+    );
     let s = m.finish(Duration::from_secs(120));
     assert_eq!(s["converged"], true, "{s:#}");
     assert_eq!(s["collisions"], 0);

@@ -243,8 +243,19 @@ fn emergency_stop_wins_over_agent_commands() {
         .wait()
         .unwrap();
     let t_stop = rec.latest_t();
-    // Someone keeps commanding vehicle 0 sideways, on its own key, all through the stop.
-    for seq in 0..100u64 {
+    // Someone keeps commanding vehicle 0 sideways, on its own key, all through the stop:
+    // at about the world's 50 Hz, until every vehicle is down (or a deadline).
+    let down = || {
+        rec.states
+            .lock()
+            .unwrap()
+            .last()
+            .is_some_and(|w| w.vehicles.iter().all(|v| v.pos[2] <= 0.0))
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    let mut seq = 0u64;
+    while !down() {
+        assert!(std::time::Instant::now() < deadline, "the vehicles never came down");
         let c = CmdVel {
             agent: 0,
             seq: 1_000_000 + seq,
@@ -253,8 +264,11 @@ fn emergency_stop_wins_over_agent_commands() {
             flags: 0,
         };
         agent0.put(keys.cmd_vel(0), encode(&c)).wait().unwrap();
+        seq += 1;
+        // Pacing, not synchronisation: a sender at the control rate.
         std::thread::sleep(Duration::from_millis(20));
     }
+    assert!(seq > 10, "the commands ran through the stop ({seq} sent)");
     let s = m.finish(LIMIT);
     assert_eq!(s["end_reason"], "emergency-stop", "{s:#}");
     for p in s["landed_positions"].as_array().unwrap() {

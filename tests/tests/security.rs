@@ -358,8 +358,15 @@ fn with_mutual_tls_a_login_alone_or_a_foreign_certificate_is_refused() {
         ),
     ];
     for (what, cfg) in cases {
-        let r = with_config(cfg, 1.0);
-        assert!(r.is_err(), "a session with {what} must not connect");
+        // Refused at the connection, not for a broken config: the session is built (the
+        // config parses) and then cannot open.
+        match with_config(cfg, 1.0) {
+            Ok(_) => panic!("a session with {what} must not connect"),
+            Err(e @ skein_bus::BusError::Config(_)) => {
+                panic!("{what}: the config itself was refused, so the test says nothing: {e}")
+            }
+            Err(skein_bus::BusError::Open { .. }) => {}
+        }
     }
 }
 

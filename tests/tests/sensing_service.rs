@@ -50,7 +50,8 @@ struct Harness {
     tick_pub: zenoh::pubsub::Publisher<'static>,
     sensing: Arc<Mutex<Vec<Sensing>>>,
     ticks: Arc<Mutex<Vec<SensingTick>>>,
-    status: Arc<Mutex<Option<SensingStatus>>>,
+    /// Every status the service published, in order.
+    status: Arc<Mutex<Vec<SensingStatus>>>,
     frames_total: u64,
     step: u64,
     _child: Kill,
@@ -72,7 +73,7 @@ impl Harness {
         let keys = Keys::new(name).unwrap();
         let sensing: Arc<Mutex<Vec<Sensing>>> = Arc::default();
         let ticks: Arc<Mutex<Vec<SensingTick>>> = Arc::default();
-        let status: Arc<Mutex<Option<SensingStatus>>> = Arc::default();
+        let status: Arc<Mutex<Vec<SensingStatus>>> = Arc::default();
         let (s2, t2, st2) = (sensing.clone(), ticks.clone(), status.clone());
         // The test stands in for every agent: one subscriber on all sensing keys.
         router
@@ -99,7 +100,7 @@ impl Harness {
             .declare_subscriber(keys.sensing_status())
             .callback(move |s| {
                 if let Ok(t) = decode::<SensingStatus>(&s.payload().to_bytes()) {
-                    *st2.lock().unwrap() = Some(t);
+                    st2.lock().unwrap().push(t);
                 }
             })
             .background()
@@ -495,19 +496,22 @@ fn range_and_dropout_thin_the_graph() {
 #[test]
 fn real_time_against_a_bridge_publishing_at_100_hz() {
     let mut h = Harness::start("sense-rt", "rate_hz = 50.0\n", "realtime");
-    // A stand-in for a real mocap bridge: 100 Hz, vendor timestamps, 3 ms latency.
-    let start = std::time::Instant::now();
+    // A stand-in for a real mocap bridge: 100 Hz (it paces itself, as a bridge does),
+    // vendor timestamps, 3 ms latency; it streams until measurements have flowed.
+    let count = |h: &Harness| h.sensing.lock().unwrap().iter().filter(|s| s.agent == 0).count();
     let mut n = 0u64;
-    while start.elapsed() < Duration::from_millis(600) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while count(&h) < 10 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no measurements flow in real time"
+        );
         let mut f = frame(1000 + n, bodies([0.0; 3]));
         f.latency_us = 3000;
         h.publish(&f);
         n += 1;
         std::thread::sleep(Duration::from_millis(10));
     }
-    let count = |h: &Harness| h.sensing.lock().unwrap().iter().filter(|s| s.agent == 0).count();
-    let during = count(&h);
-    assert!(during >= 10, "measurements flow at the sensing rate: {during}");
     let last = h
         .sensing
         .lock()
@@ -518,22 +522,33 @@ fn real_time_against_a_bridge_publishing_at_100_hz() {
         .cloned();
     assert_eq!(ids(&last), vec![1, 2, 3]);
     assert_eq!(rel(&last, 2), [2.0, 0.0, 0.0]);
-    // The bridge goes silent: within stale_after_s (plus a sensing period) nothing more.
-    std::thread::sleep(Duration::from_millis(300));
-    let after_stop = count(&h);
-    std::thread::sleep(Duration::from_millis(300));
-    assert_eq!(count(&h), after_stop, "no measurement from stale poses");
-    // Counters go out on the status key about once a second.
+    // The bridge goes silent. Its last frame is counted (the status says so, about once a
+    // second), and then the poses go stale: measurements stop, so two statuses in a row
+    // report the same count, and no measurement arrives after the second.
     assert!(
-        wait_until(Duration::from_secs(3), || h
+        wait_until(Duration::from_secs(10), || h
             .status
             .lock()
             .unwrap()
+            .last()
             .is_some_and(|st| st.frames == n)),
         "status is published: {:?} after {n} frames",
-        h.status.lock().unwrap()
+        h.status.lock().unwrap().last()
     );
-    let st = h.status.lock().unwrap().unwrap();
+    let settled = |h: &Harness| {
+        let st = h.status.lock().unwrap();
+        st.len() >= 2 && st[st.len() - 1].measurements == st[st.len() - 2].measurements
+    };
+    assert!(
+        wait_until(Duration::from_secs(10), || settled(&h)),
+        "measurements never stopped after the bridge went silent: {:?}",
+        h.status.lock().unwrap().last()
+    );
+    let before = count(&h);
+    let seen = h.status.lock().unwrap().len();
+    assert!(wait_until(Duration::from_secs(10), || h.status.lock().unwrap().len() > seen));
+    assert_eq!(count(&h), before, "no measurement from stale poses");
+    let st = *h.status.lock().unwrap().last().unwrap();
     assert_eq!(st.frames_missed, 0, "{st:?}");
     let _ = (&h.rt, &h.router, &h.keys);
 }

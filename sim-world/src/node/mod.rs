@@ -242,8 +242,13 @@ impl Flight {
             }
             let t_collect = Instant::now();
             self.proto.begin(k, expect, self.now());
-            // 2. Collect: until the protocol says the step is complete (or late).
+            // 2. Collect: until the protocol says the step is complete (or late). Whatever
+            // has already arrived is taken in first, even when no answer is owed: a stale
+            // verdict while a stall paces the world, liveliness, the operator.
             loop {
+                while let Ok(ev) = self.rx.try_recv() {
+                    self.lockstep_event(ev, paced);
+                }
                 let until = match self.proto.poll(self.now()) {
                     Decision::Complete => break,
                     Decision::Late { owed } => {
@@ -282,28 +287,34 @@ impl Flight {
                     },
                     _ = &mut shutdown => { self.world.operator(OperatorAction::Land); break; }
                 };
-                match self.housekeeping(ev) {
-                    Some(Event::Cmd(c, _)) => {
-                        if let Some(c) = self.proto.answer(&c, paced) {
-                            self.world.command(&c);
-                        }
-                    }
-                    Some(Event::SensingTick(t)) => {
-                        if let Some(apply) = self.proto.sensing_tick(&t) {
-                            for c in &apply {
-                                self.world.command(c);
-                            }
-                            self.world.note_sensing_status(t.status);
-                        }
-                    }
-                    // Lock-step takes the sensing counters from the ticks, exactly per step.
-                    _ => {}
-                }
+                self.lockstep_event(ev, paced);
             }
             self.timers.collect += t_collect.elapsed();
             self.advance().await;
         }
         Ok(())
+    }
+
+    /// One event during a lock-step step: answers and sensing ticks go through the
+    /// protocol, which says what to apply.
+    fn lockstep_event(&mut self, ev: Event, paced: bool) {
+        match self.housekeeping(ev) {
+            Some(Event::Cmd(c, _)) => {
+                if let Some(c) = self.proto.answer(&c, paced) {
+                    self.world.command(&c);
+                }
+            }
+            Some(Event::SensingTick(t)) => {
+                if let Some(apply) = self.proto.sensing_tick(&t) {
+                    for c in &apply {
+                        self.world.command(c);
+                    }
+                    self.world.note_sensing_status(t.status);
+                }
+            }
+            // Lock-step takes the sensing counters from the ticks, exactly per step.
+            _ => {}
+        }
     }
 
     async fn realtime(&mut self) -> anyhow::Result<()> {
