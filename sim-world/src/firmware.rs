@@ -6,8 +6,17 @@
 //! Watchdog: a vehicle whose last command is older than `hover_after_s` levels and hovers
 //! (zero velocity setpoint); older than `land_after_s` it lands by itself and stays on the
 //! ground for the rest of the mission, as real firmware needs a new take-off.
+//!
+//! With `firmware = "crazyflie"` the second stage is the real Crazyflie supervisor's: the
+//! motors stop and the vehicle falls. The firmware then commands the free-fall velocity
+//! (thrust can only push up, so the velocity loop's thrust goes to zero); the model's own
+//! speed limit caps the fall speed, so the simulated impact is gentler than a real one.
+//! The ground touch is a contact (a crash) and the vehicle stays down.
 
-use skein_config::scenario::Mission;
+use skein_config::scenario::{FirmwareKind, Mission};
+
+/// Standard gravity (m/s^2), for the free fall after a motor cut.
+const GRAVITY: f64 = 9.81;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FlightMode {
@@ -21,6 +30,8 @@ pub enum FlightMode {
     Landing,
     /// Down after landing, motors off.
     Landed,
+    /// `crazyflie` firmware: the watchdog cut the motors in the air; falling.
+    Falling,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -43,6 +54,12 @@ pub struct Firmware {
     pub rejoins: u64,
     /// Times the watchdog stopped a flying vehicle.
     pub watchdog_hovers: u64,
+    /// What the watchdog does after `land_after_s`.
+    kind: FirmwareKind,
+    /// The watchdog cut the motors in the air (`crazyflie` firmware).
+    pub motors_cut: bool,
+    /// Vertical velocity of the free fall so far (m/s, negative).
+    fall_vz: f64,
     /// Kinematic vehicles follow setpoints exactly, so take-off and landing can be
     /// dead-beat (exactly on the target height at a step); others use a gentle P law.
     deadbeat: bool,
@@ -71,8 +88,17 @@ impl Firmware {
             watchdog_landed: false,
             rejoins: 0,
             watchdog_hovers: 0,
+            kind: FirmwareKind::SafeLand,
+            motors_cut: false,
+            fall_vz: 0.0,
             deadbeat,
         }
+    }
+
+    /// Choose the watchdog's second stage (default: `SafeLand`).
+    pub fn with_kind(mut self, kind: FirmwareKind) -> Firmware {
+        self.kind = kind;
+        self
     }
 
     /// Motors on (if they were off) and climb to `height` (or stay at the current height
@@ -127,14 +153,19 @@ impl Firmware {
         }
     }
 
-    /// Whether the model integrates at all (motors on).
+    /// Whether the model integrates at all. A falling vehicle has its motors off but still
+    /// moves, so the world must keep integrating it until it hits the ground.
     pub fn motors_on(&self) -> bool {
         !matches!(self.mode, FlightMode::Grounded | FlightMode::Landed)
     }
 
-    /// Flying under the agent's control (a ground touch now is a crash).
+    /// Flying under the agent's control, or falling out of it: a ground touch now is a
+    /// crash.
     pub fn in_formation_flight(&self) -> bool {
-        matches!(self.mode, FlightMode::Flying | FlightMode::Hovering)
+        matches!(
+            self.mode,
+            FlightMode::Flying | FlightMode::Hovering | FlightMode::Falling
+        )
     }
 
     pub fn reached_takeoff_height(&self, pos: [f64; 3], vel: [f64; 3]) -> bool {
@@ -148,11 +179,24 @@ impl Firmware {
     /// Run the watchdog at mission time `t_s`, then give the world-frame velocity setpoint
     /// for the next `dt` seconds.
     pub fn setpoint(&mut self, t_s: f64, pos: [f64; 3], dt: f64, mission: &Mission) -> [f64; 3] {
-        if self.in_formation_flight() {
+        if self.mode == FlightMode::Falling && pos[2] <= 1e-9 {
+            // On the ground after the fall: motors stay off, a new take-off is needed.
+            self.mode = FlightMode::Landed;
+        }
+        if matches!(self.mode, FlightMode::Flying | FlightMode::Hovering) {
             let age = t_s - self.last_cmd_s;
             if age > self.land_after_s + 1e-9 {
-                self.watchdog_landed = true;
-                self.land(pos);
+                match self.kind {
+                    FirmwareKind::SafeLand => {
+                        self.watchdog_landed = true;
+                        self.land(pos);
+                    }
+                    FirmwareKind::Crazyflie => {
+                        self.motors_cut = true;
+                        self.fall_vz = 0.0;
+                        self.mode = FlightMode::Falling;
+                    }
+                }
             } else if age > self.hover_after_s + 1e-9 && self.mode == FlightMode::Flying {
                 self.mode = FlightMode::Hovering;
                 self.watchdog_hovers += 1;
@@ -169,6 +213,11 @@ impl Firmware {
             }
             FlightMode::Flying => self.setpoint,
             FlightMode::Hovering => [0.0; 3],
+            FlightMode::Falling => {
+                // Motors off: nothing but gravity (it was level and hovering before).
+                self.fall_vz -= GRAVITY * dt;
+                [0.0, 0.0, self.fall_vz]
+            }
             FlightMode::Landing => {
                 let [x, y] = hold(self.hold_xy);
                 let vz = if self.deadbeat {
@@ -246,5 +295,33 @@ mod tests {
             "already above"
         );
         assert!(up.reached_takeoff_height([0.0, 0.0, 0.9], [0.0; 3]));
+    }
+
+    #[test]
+    fn crazyflie_firmware_levels_at_half_a_second_then_cuts_the_motors_at_two() {
+        let m = mission();
+        let p = [0.0, 0.0, 0.7];
+        let mut f = Firmware::new(0.5, 2.0, true, p).with_kind(FirmwareKind::Crazyflie);
+        f.start_formation(0.0);
+        f.command(0.0, [0.3, 0.0, 0.0]);
+        assert_eq!(f.setpoint(0.52, p, 0.02, &m), [0.0; 3], "levels out");
+        assert_eq!(f.mode, FlightMode::Hovering);
+        assert_eq!(f.setpoint(1.98, p, 0.02, &m), [0.0; 3], "still holding at 1.98 s");
+        assert!(!f.motors_cut);
+        // Past 2 s: no landing, the motors stop and gravity takes over.
+        let v1 = f.setpoint(2.02, p, 0.02, &m);
+        assert_eq!(f.mode, FlightMode::Falling);
+        assert!(f.motors_cut && !f.watchdog_landed);
+        assert_eq!(v1, [0.0, 0.0, -GRAVITY * 0.02]);
+        let v2 = f.setpoint(2.04, [0.0, 0.0, 0.69], 0.02, &m);
+        assert_eq!(v2[2], -2.0 * GRAVITY * 0.02, "speeds up like a free fall");
+        assert!(f.in_formation_flight(), "a ground touch now is a crash");
+        // A late command does not revive it.
+        f.command(2.05, [0.0, 0.0, 0.5]);
+        assert_eq!(f.mode, FlightMode::Falling);
+        // On the ground: motors stay off.
+        f.setpoint(2.3, [0.0, 0.0, 0.0], 0.02, &m);
+        assert_eq!(f.mode, FlightMode::Landed);
+        assert!(!f.motors_on());
     }
 }

@@ -217,6 +217,7 @@ pub(crate) mod tests {
             substep_hz: 1000.0,
             hover_after_s: 0.5,
             land_after_s: 2.0,
+            firmware: Default::default(),
             quadrotor: QuadCfg::default(),
         }
     }

@@ -87,6 +87,7 @@ impl World {
                     deadbeat,
                     v.pos,
                 )
+                .with_kind(scenario.vehicle.firmware)
             })
             .collect();
         for (f, v) in firmware.iter_mut().zip(&vehicles) {

@@ -13,6 +13,7 @@
 //! radius = 0.1                   # centres closer than 2*radius are a collision
 //! hover_after_s = 0.5            # watchdog: no command this long -> level and hover
 //! land_after_s = 2.0             # watchdog: no command this long -> land
+//! firmware = "safe-land"         # or "crazyflie": after land_after_s the motors stop, it falls
 //! [vehicle.quadrotor]            # Crazyflie-sized defaults; see `Quadrotor`
 //! [sensing]
 //! source = "direct"              # or "vicon": fake mocap frames + the skein-sensing process
@@ -84,7 +85,7 @@ pub use mission::Mission;
 pub use mocap::{Mocap, Occlusion, OcclusionStyle, Window};
 pub use sensing::{Sensing, SensingFrame, SensingSource, Yaw};
 pub use start::Start;
-pub use vehicle::{Quadrotor, Vehicle, VehicleModel};
+pub use vehicle::{FirmwareKind, Quadrotor, Vehicle, VehicleModel};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {

@@ -19,6 +19,20 @@ pub enum VehicleModel {
     Quadrotor,
 }
 
+/// What the firmware's command watchdog does after `land_after_s` without a command.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FirmwareKind {
+    /// Skein's original simulated firmware: it lands by itself (kind, but no real
+    /// firmware does this, so a mission that relies on it would crash on hardware).
+    #[default]
+    SafeLand,
+    /// The real Crazyflie supervisor: it levels out after `hover_after_s` and cuts the
+    /// motors after `land_after_s` (2 s in the firmware); the vehicle falls and the ground
+    /// touch counts as a crash.
+    Crazyflie,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Vehicle {
     pub model: VehicleModel,
@@ -35,6 +49,8 @@ pub struct Vehicle {
     pub hover_after_s: f64,
     /// Firmware watchdog: without a command for this long the vehicle lands (and stays down).
     pub land_after_s: f64,
+    /// `firmware = "safe-land"` (default) or `"crazyflie"`: see [`FirmwareKind`].
+    pub firmware: FirmwareKind,
     pub quadrotor: Quadrotor,
 }
 
@@ -108,6 +124,8 @@ pub(super) struct RawVehicle {
     hover_after_s: f64,
     #[serde(default = "d_land_after")]
     land_after_s: f64,
+    #[serde(default)]
+    firmware: FirmwareKind,
     #[serde(default)]
     quadrotor: Quadrotor,
 }
@@ -193,6 +211,7 @@ impl RawVehicle {
             substep_hz,
             hover_after_s,
             land_after_s: self.land_after_s,
+            firmware: self.firmware,
             quadrotor: self.quadrotor,
         })
     }
