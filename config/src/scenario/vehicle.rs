@@ -226,7 +226,7 @@ mod tests {
     fn first_order_and_quadrotor_parse() {
         let v = parses(&base_with(
             "vehicle",
-            "model='first-order'\ntime_constant_s=0.3\nmax_accel=3\nsubstep_hz=500\nhover_after_s=1\nland_after_s=3",
+            "model='first-order'\ntime_constant_s=0.3\nmax_accel=3\nsubstep_hz=500\nhover_after_s=1\nland_after_s=3\nfirmware='crazyflie'",
         ))
         .vehicle;
         assert_eq!(
@@ -240,6 +240,7 @@ mod tests {
                 substep_hz: 500.0,
                 hover_after_s: 1.0,
                 land_after_s: 3.0,
+                firmware: FirmwareKind::Crazyflie,
                 quadrotor: Quadrotor::default(),
             }
         );
