@@ -385,7 +385,8 @@ fn sphere_exact(u: [f64; 3], seen: &[Measurement], o: &AvoidOptions) -> Avoided 
     let mut best: Option<([f64; 3], f64)> = None; // (direction, angle from d0)
     let mut consider = |d: [f64; 3]| {
         let n = norm(d);
-        if !(n > 0.5) {
+        // Also refuses NaN (a comparison with NaN is false).
+        if n.is_nan() || n <= 0.5 {
             return;
         }
         let d = scale(d, 1.0 / n);
@@ -613,8 +614,8 @@ mod tests {
             let b = avoid(rot(u), &seen_r, &opts(mode));
             assert_eq!(a.flags, b.flags, "{mode:?}");
             let want = rot(a.vel);
-            for k in 0..3 {
-                assert!((b.vel[k] - want[k]).abs() < 1e-9, "{mode:?}");
+            for (got, want) in b.vel.iter().zip(want) {
+                assert!((got - want).abs() < 1e-9, "{mode:?}");
             }
         }
     }

@@ -210,8 +210,8 @@ mod tests {
             0.25 * 1.0 + 0.5 * 0.5 + f * 0.5,
             0.3 * 0.25 + f * 0.25,
         ];
-        for k in 0..3 {
-            assert!((cmd.vel[k] - want[k]).abs() < 1e-12);
+        for (got, want) in cmd.vel.iter().zip(want) {
+            assert!((got - want).abs() < 1e-12);
         }
         assert_eq!(cmd.used, 1);
         let cv = Controller::new(&row(), opts(true)).step(&[Measurement { id: 2, rel: q }]);

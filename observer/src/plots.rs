@@ -29,6 +29,8 @@ pub const FILES: [&str; 4] = [
 const FONT: &str = "sans-serif";
 
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
+/// One plot: the series, the file, whether text can be drawn.
+type Draw = fn(&Series, &Path, bool) -> DrawResult;
 
 /// Register the embedded font with plotters once; false if that failed (then the plots
 /// are drawn without text rather than not at all).
@@ -56,7 +58,7 @@ fn render_with(rec: &Recording, dir: &Path, text: bool) -> anyhow::Result<Vec<Pa
     std::fs::create_dir_all(&out).map_err(|e| anyhow!("creating {}: {e}", out.display()))?;
     let s = Series::from(rec);
     let paths: Vec<PathBuf> = FILES.iter().map(|f| out.join(f)).collect();
-    let jobs: [(&Path, fn(&Series, &Path, bool) -> DrawResult); 4] = [
+    let jobs: [(&Path, Draw); 4] = [
         (&paths[0], formation_error),
         (&paths[1], separation),
         (&paths[2], |s, p, t| trajectories(s, p, t, View::Top)),

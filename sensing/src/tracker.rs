@@ -164,6 +164,9 @@ impl Tracker {
     }
 
     /// Every agent's measurement at `now_s`, for the agents whose own body is fresh.
+    // Each argument is one knob of a measurement; a struct of them would only be built to
+    // be taken apart again here.
+    #[allow(clippy::too_many_arguments)]
     pub fn measure<R: Rng>(
         &mut self,
         now_s: f64,

@@ -233,10 +233,12 @@ mod tests {
 
     #[test]
     fn clean_stream_is_a_real_looking_feed() {
-        let mut cfg = Mocap::default();
-        cfg.noise_std = 0.0;
-        cfg.rotation_noise_deg = 0.0;
-        cfg.jitter_s = 0.0;
+        let cfg = Mocap {
+            noise_std: 0.0,
+            rotation_noise_deg: 0.0,
+            jitter_s: 0.0,
+            ..Mocap::default()
+        };
         let (frames, c) = run(&cfg, 1.0);
         assert_eq!(c.frames_captured, 101);
         let numbers: Vec<u64> = frames.iter().map(|f| f.frame_number).collect();
@@ -258,22 +260,24 @@ mod tests {
 
     #[test]
     fn faults_show_in_frame_numbers_and_bodies() {
-        let mut cfg = Mocap::default();
-        cfg.drop_prob = 0.1;
-        cfg.outlier_prob = 0.05;
-        cfg.occlusions = vec![Occlusion {
-            agent: 2,
-            start_s: 0.2,
-            duration_s: 0.1,
-        }];
-        cfg.stalls = vec![Window {
-            start_s: 0.5,
-            duration_s: 0.2,
-        }];
-        cfg.restarts = vec![Window {
-            start_s: 1.0,
-            duration_s: 0.3,
-        }];
+        let cfg = Mocap {
+            drop_prob: 0.1,
+            outlier_prob: 0.05,
+            occlusions: vec![Occlusion {
+                agent: 2,
+                start_s: 0.2,
+                duration_s: 0.1,
+            }],
+            stalls: vec![Window {
+                start_s: 0.5,
+                duration_s: 0.2,
+            }],
+            restarts: vec![Window {
+                start_s: 1.0,
+                duration_s: 0.3,
+            }],
+            ..Mocap::default()
+        };
         let (frames, c) = run(&cfg, 2.0);
         assert!(c.frames_dropped > 5 && c.outliers > 5, "{c:?}");
         assert_eq!(c.restarts, 1);

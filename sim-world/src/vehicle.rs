@@ -147,9 +147,9 @@ impl Vehicle {
                     a[k] = (v[k] - self.vel[k]) / *tau;
                 }
                 let a = clamp_speed(a, *max_accel);
-                for k in 0..3 {
+                for (k, a) in a.iter().enumerate() {
                     let ext = (*drag * env.air_vel[k] + env.force[k]) / *mass;
-                    self.vel[k] += (a[k] + ext) * h;
+                    self.vel[k] += (a + ext) * h;
                 }
                 for k in 0..3 {
                     self.pos[k] += self.vel[k] * h;

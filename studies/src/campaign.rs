@@ -199,7 +199,7 @@ enum Attempt {
     Rejected,
     /// The mission could not run (a failure of the stack, not a skip).
     Failed(String),
-    Flown(Row),
+    Flown(Box<Row>),
 }
 
 /// Draw, design and fly the mission of `seed`.
@@ -225,12 +225,12 @@ fn attempt(a: &CampaignArgs, seed: u64) -> anyhow::Result<Attempt> {
     gains.write(&gains_path)?;
     let mode = Mode::from_flag(a.in_process);
     match fly(scenario, &gains_path, &dir.join("run"), mode) {
-        Ok(s) => Ok(Attempt::Flown(Row {
+        Ok(s) => Ok(Attempt::Flown(Box::new(Row {
             seed,
             n,
             edges: dr.edges.len(),
             s,
-        })),
+        }))),
         Err(e) => Ok(Attempt::Failed(format!("seed {seed}: {e:#}"))),
     }
 }
@@ -340,7 +340,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
                 }
                 Attempt::Flown(row) => {
                     print_row(rows.len(), &row);
-                    rows.push(row);
+                    rows.push(*row);
                 }
             }
         }

@@ -255,7 +255,10 @@ fn emergency_stop_wins_over_agent_commands() {
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
     let mut seq = 0u64;
     while !down() {
-        assert!(std::time::Instant::now() < deadline, "the vehicles never came down");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the vehicles never came down"
+        );
         let c = CmdVel {
             agent: 0,
             seq: 1_000_000 + seq,

@@ -546,7 +546,12 @@ fn real_time_against_a_bridge_publishing_at_100_hz() {
     );
     let before = count(&h);
     let seen = h.status.lock().unwrap().len();
-    assert!(wait_until(Duration::from_secs(10), || h.status.lock().unwrap().len() > seen));
+    assert!(wait_until(Duration::from_secs(10), || h
+        .status
+        .lock()
+        .unwrap()
+        .len()
+        > seen));
     assert_eq!(count(&h), before, "no measurement from stale poses");
     let st = *h.status.lock().unwrap().last().unwrap();
     assert_eq!(st.frames_missed, 0, "{st:?}");
