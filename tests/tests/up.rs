@@ -238,11 +238,12 @@ fn crashed_agent_and_router_are_restarted_then_estop() {
     );
     up.wait_out("mission started", Duration::from_secs(60));
 
-    let agent2 = pids_with(&["skein-agent", rs, "--id"])
+    // Each agent runs with its own settings file, `agents/agent-<i>.json`.
+    let agent2 = pids_with(&["skein-agent", rs, "--config"])
         .into_iter()
         .filter(|p| {
             let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap();
-            String::from_utf8_lossy(&cmd).contains("--id\u{0}2\u{0}")
+            String::from_utf8_lossy(&cmd).contains("agent-2.json\u{0}")
         })
         .collect::<Vec<_>>();
     assert_eq!(agent2.len(), 1, "one agent 2 process");
