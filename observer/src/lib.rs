@@ -8,10 +8,12 @@
 //! - [`scene`]: the 3D view in Foxglove's well-known schemas.
 //! - [`readback`]: reading a recording back; [`plots`]: the PNG plots drawn from it.
 //! - [`schemas`]: JSON Schemas of the decoded channels.
+//! - [`ros`]: the same swarm in standard ROS 2 messages (CDR, `ros2msg`), and a ROS 2 bag.
 
 pub mod plots;
 pub mod readback;
 pub mod record;
+pub mod ros;
 pub mod scene;
 pub mod schemas;
 pub mod tap;

@@ -176,6 +176,13 @@ async fn run(args: Args) -> anyhow::Result<()> {
     );
 
     let mut recorder = Recorder::new(ctx.clone(), keys.clone(), mission, now_ns());
+    if let Some(dir) = &args.out {
+        // The ROS-only bag is a second view of the same messages; without it the run goes on.
+        match skein_observer::ros::RosBag::create(dir) {
+            Ok(bag) => recorder.set_ros_bag(bag),
+            Err(e) => eprintln!("skein-observer: no ROS 2 bag: {e:#}"),
+        }
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let stop_flag = stop.clone();
     let (until_summary, queue) = (args.until_summary, args.queue);
@@ -201,7 +208,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
         recorder
     });
     let shutdown = skein_bus::shutdown_signal();
-    let recorder = tokio::select! {
+    let mut recorder = tokio::select! {
         r = &mut worker => r?,
         _ = shutdown => {
             stop.store(true, Ordering::Relaxed);
@@ -216,6 +223,12 @@ async fn run(args: Args) -> anyhow::Result<()> {
         h.stop().wait().await;
     }
 
+    if let Some(done) = recorder.finish_ros_bag() {
+        match done {
+            Ok(dir) => println!("ROS 2 bag: {}", dir.display()),
+            Err(e) => eprintln!("skein-observer: ROS 2 bag unfinished: {e:#}"),
+        }
+    }
     let st = &recorder.stats;
     let cpu = cpu_seconds();
     println!(

@@ -16,6 +16,7 @@
 //! | `/scene/vehicles`, `/scene/sensing_graph`, `/scene/commands`, `/scene/ghost` | `foxglove.SceneUpdate` | the 3D view |
 //! | `/tf` | `foxglove.FrameTransforms` | world -> vehicle_<i> |
 //! | `/poses` | `foxglove.PosesInFrame` | every vehicle's pose in `world` |
+//! | `/ros/tf`, `/ros/skein/...`, `/ros/diagnostics` | `cdr` (`ros2msg` schemas) | standard ROS 2 messages (see [`crate::ros`]); also alone in `DIR/ros2/` |
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -29,6 +30,7 @@ use skein_protocol::{
     SimTick, WorldState,
 };
 
+use crate::ros::{self, RosBag, RosType};
 use crate::scene::{timestamp, SceneState};
 use crate::schemas::{schema, Kind};
 use crate::tap::Heard;
@@ -155,6 +157,10 @@ pub struct Stats {
     /// Payloads on keys the observer does not decode (recorded raw only).
     pub raw_only: u64,
     pub summary_seen: bool,
+    /// ROS 2 messages written (each counted once, however many files it went to).
+    pub ros_messages: u64,
+    /// ROS 2 messages that could not be encoded or written.
+    pub ros_errors: u64,
 }
 
 struct Scene {
@@ -171,6 +177,8 @@ pub struct Recorder {
     keys: Keys,
     raw: HashMap<String, Arc<RawChannel>>,
     json: HashMap<String, Arc<RawChannel>>,
+    ros_channels: HashMap<String, Arc<RawChannel>>,
+    ros_bag: Option<RosBag>,
     scene_state: SceneState,
     scene: Scene,
     events: Channel<Log>,
@@ -196,6 +204,8 @@ impl Recorder {
             keys,
             raw: HashMap::new(),
             json: HashMap::new(),
+            ros_channels: HashMap::new(),
+            ros_bag: None,
             scene_state: SceneState::new(mission.clone()),
             scene,
             last_scene_t: None,
@@ -204,6 +214,59 @@ impl Recorder {
         };
         r.log_json("/mission", Kind::Mission, &mission, now_ns);
         r
+    }
+
+    /// Also write the ROS topics, alone, to this ROS 2 bag.
+    pub fn set_ros_bag(&mut self, bag: RosBag) {
+        self.ros_bag = Some(bag);
+    }
+
+    /// Finish the ROS 2 bag, if there is one; returns its directory.
+    pub fn finish_ros_bag(&mut self) -> Option<anyhow::Result<std::path::PathBuf>> {
+        self.ros_bag.take().map(RosBag::finish)
+    }
+
+    /// One ROS 2 message on `topic` (a ROS name): to `recording.mcap` (prefixed) and the bag.
+    fn log_ros<T: Serialize>(&mut self, topic: &str, ty: RosType, msg: &T, at_ns: u64) {
+        let bytes = match ros::encode(msg) {
+            Ok(b) => b,
+            Err(e) => {
+                self.stats.ros_errors += 1;
+                tracing::warn!(topic, "cannot encode as CDR: {e}");
+                return;
+            }
+        };
+        let ch = match self.ros_channels.get(topic) {
+            Some(c) => Some(c.clone()),
+            None => {
+                let built = self
+                    .ctx
+                    .channel_builder(format!("{}{topic}", ros::RECORDING_PREFIX))
+                    .message_encoding("cdr")
+                    .schema(Schema::new(ty.name(), "ros2msg", ty.schema().into_bytes()))
+                    .build_raw();
+                match built {
+                    Ok(c) => {
+                        self.ros_channels.insert(topic.to_owned(), c.clone());
+                        Some(c)
+                    }
+                    Err(e) => {
+                        tracing::warn!(topic, "cannot record: {e}");
+                        None
+                    }
+                }
+            }
+        };
+        if let Some(c) = ch {
+            c.log_with_meta(&bytes, PartialMetadata::with_log_time(at_ns));
+        }
+        if let Some(bag) = &mut self.ros_bag {
+            if let Err(e) = bag.write(topic, ty, &bytes, at_ns) {
+                self.stats.ros_errors += 1;
+                tracing::warn!(topic, "cannot write to the ROS 2 bag: {e}");
+            }
+        }
+        self.stats.ros_messages += 1;
     }
 
     fn raw_channel(&mut self, key: &str, encoding: &str) -> Option<Arc<RawChannel>> {
@@ -322,6 +385,13 @@ impl Recorder {
                 Ok(c) => {
                     self.scene_state.on_command(&c, at);
                     self.log_json(&format!("/agent/{id}/cmd_vel"), Kind::CmdVel, &c, at);
+                    let twist = ros::twist_of(&c, at);
+                    self.log_ros(
+                        &format!("/skein/agent_{id}/cmd_vel"),
+                        RosType::TwistStamped,
+                        &twist,
+                        at,
+                    );
                     true
                 }
                 Err(_) => false,
@@ -329,6 +399,8 @@ impl Recorder {
             Route::Status(id) => match decode::<AgentStatus>(payload) {
                 Ok(s) => {
                     self.log_json(&format!("/agent/{id}/status"), Kind::Status, &s, at);
+                    let d = ros::diagnostics_of(&s, at);
+                    self.log_ros("/diagnostics", RosType::DiagnosticArray, &d, at);
                     true
                 }
                 Err(_) => false,
@@ -396,6 +468,17 @@ impl Recorder {
     fn on_world(&mut self, ws: &WorldState, at: u64) {
         self.stats.world_states += 1;
         self.log_json("/world/state", Kind::WorldState, ws, at);
+        let tf = ros::tf_of(ws, at);
+        self.log_ros("/tf", RosType::TfMessage, &tf, at);
+        for v in &ws.vehicles {
+            let p = ros::pose_of(v, at);
+            self.log_ros(
+                &format!("/skein/vehicle_{}/pose", v.id),
+                RosType::PoseStamped,
+                &p,
+                at,
+            );
+        }
         let phase_changed = self.last_phase != Some(ws.phase);
         if phase_changed {
             self.last_phase = Some(ws.phase);
@@ -423,6 +506,9 @@ impl Recorder {
             self.scene.ghost.log_with_time(&f.ghost, at);
             self.scene.tf.log_with_time(&f.tf, at);
             self.scene.poses.log_with_time(&f.poses, at);
+            let (graph, formation) = ros::markers_of(&f, at);
+            self.log_ros("/skein/sensing_graph", RosType::MarkerArray, &graph, at);
+            self.log_ros("/skein/formation", RosType::MarkerArray, &formation, at);
         }
     }
 }
