@@ -29,6 +29,10 @@ pub struct RunArgs {
     /// Exit with status 3 if the formation did not converge.
     #[arg(long)]
     pub expect_converged: bool,
+    /// Exit with status 3 unless the mission succeeded: converged, with no collision and
+    /// no ground contact from take-off to landing.
+    #[arg(long)]
+    pub expect_success: bool,
     /// Restart agents (and the router) that exit before the mission ends.
     #[arg(long)]
     pub restart_crashed: bool,
@@ -126,9 +130,10 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let clock = a.clock.map(ClockArg::mode);
+    let expect = Expect::of(&a);
     let gains = resolve_gains(&scenario, a.launch.gains, &a.out, a.progress)?;
     if a.in_process {
-        return in_process(scenario, clock, &gains, &a.out, a.expect_converged);
+        return in_process(scenario, clock, &gains, &a.out, expect);
     }
     let mut spec = MissionSpec::new(scenario, gains, a.out.clone(), a.launch.swarm.clone());
     spec.port = a.launch.port;
@@ -139,11 +144,30 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
     spec.observer = a.observe.options();
     let s = execute(spec)?;
     print_summary(&s, &a.out);
-    Ok(if a.expect_converged && !s.converged {
-        ExitCode::from(3)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(expect.exit(&s))
+}
+
+/// What `--expect-converged` and `--expect-success` ask of the summary.
+struct Expect {
+    converged: bool,
+    success: bool,
+}
+
+impl Expect {
+    fn of(a: &RunArgs) -> Expect {
+        Expect {
+            converged: a.expect_converged,
+            success: a.expect_success,
+        }
+    }
+
+    fn exit(&self, s: &Summary) -> ExitCode {
+        if (self.converged && !s.converged) || (self.success && !s.success) {
+            ExitCode::from(3)
+        } else {
+            ExitCode::SUCCESS
+        }
+    }
 }
 
 /// `skein run --in-process`: the closed loop in this process; writes `DIR/summary.json`.
@@ -152,7 +176,7 @@ fn in_process(
     clock: Option<ClockMode>,
     gains: &Path,
     out: &Path,
-    expect_converged: bool,
+    expect: Expect,
 ) -> anyhow::Result<ExitCode> {
     if let Some(c) = clock {
         scenario.clock.mode = c;
@@ -166,11 +190,7 @@ fn in_process(
     };
     skein_sim::outputs::write(out, &o.summary, None)?;
     print_summary(&o.summary, out);
-    Ok(if expect_converged && !o.summary.converged {
-        ExitCode::from(3)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(expect.exit(&o.summary))
 }
 
 /// `skein up SCENARIO`: the mission in real time, reachable by `skein status`, `skein
@@ -237,7 +257,7 @@ pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
     spec.observer = ObserverOptions::live_local();
     let s = execute(spec)?;
     print_summary(&s, &dir);
-    Ok(if s.converged {
+    Ok(if s.success {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(3)
@@ -247,8 +267,12 @@ pub fn demo(out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
 pub fn print_summary(s: &Summary, out: &Path) {
     println!(
         "{}: converged={} formation_error={:.3}% min_separation={:.3} m collisions={} ground_contacts={} \
-         agents={} steps={} sim_time={:.1}s wall_time={:.1}s end={}",
-        if s.converged { "CONVERGED" } else { "NOT CONVERGED" },
+         agents={} steps={} sim_time={:.1}s wall_time={:.1}s end={} landing={}",
+        match (s.success, s.converged) {
+            (true, _) => "SUCCESS",
+            (false, true) => "CONVERGED, NOT SAFE",
+            (false, false) => "NOT CONVERGED",
+        },
         s.converged,
         s.formation_error * 100.0,
         s.min_separation_m,
@@ -258,7 +282,8 @@ pub fn print_summary(s: &Summary, out: &Path) {
         s.steps,
         s.sim_time_s,
         s.wall_time_s,
-        s.end_reason
+        s.end_reason,
+        s.landing
     );
     if let Some(t) = s.time_to_converge_s {
         println!(

@@ -51,10 +51,7 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
 "seq":{"type":"integer"},"action":{"type":"string","enum":["Land","EmergencyStop"]}}}"#
                 .to_owned(),
         ),
-        Kind::Summary => (
-            "skein.Summary",
-            r#"{"type":"object","title":"End-of-mission summary (summary.json)"}"#.to_owned(),
-        ),
+        Kind::Summary => ("skein.Summary", summary()),
         Kind::Mission => (
             "skein.Mission",
             format!(
@@ -98,6 +95,92 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
                 .to_owned(),
         ),
     }
+}
+
+/// `Summary` (summary.json), nested counters included. Optional fields are `null` when
+/// absent (serde writes `None` as `null`).
+fn summary() -> String {
+    let vec3s = format!(r#"{{"type":"array","items":{VEC3}}}"#);
+    let counts = |title: &str, fields: &[&str]| {
+        let props: Vec<String> = fields
+            .iter()
+            .map(|f| format!(r#""{f}":{{"type":"integer"}}"#))
+            .collect();
+        format!(
+            r#"{{"type":["object","null"],"title":"{title}","properties":{{{}}}}}"#,
+            props.join(",")
+        )
+    };
+    let fields: Vec<(&str, String)> = vec![
+        ("scenario", r#"{"type":"string"}"#.into()),
+        ("formation", r#"{"type":"string"}"#.into()),
+        (
+            "clock",
+            r#"{"type":"string","enum":["lockstep","realtime"]}"#.into(),
+        ),
+        ("converged", r#"{"type":"boolean"}"#.into()),
+        ("formation_error", r#"{"type":"number"}"#.into()),
+        ("converged_threshold", r#"{"type":"number"}"#.into()),
+        ("time_to_converge_s", r#"{"type":["number","null"]}"#.into()),
+        ("min_separation_m", r#"{"type":"number"}"#.into()),
+        ("collisions", r#"{"type":"integer"}"#.into()),
+        ("ground_contacts", r#"{"type":"integer"}"#.into()),
+        ("agents", r#"{"type":"integer"}"#.into()),
+        ("steps", r#"{"type":"integer"}"#.into()),
+        ("sim_time_s", r#"{"type":"number"}"#.into()),
+        ("wall_time_s", r#"{"type":"number"}"#.into()),
+        ("late_steps", r#"{"type":"integer"}"#.into()),
+        ("final_positions", vec3s.clone()),
+        ("landed_positions", vec3s),
+        ("end_reason", r#"{"type":"string"}"#.into()),
+        ("gridlock", r#"{"type":"boolean"}"#.into()),
+        ("gridlock_events", r#"{"type":"integer"}"#.into()),
+        ("faults", r#"{"type":"array","items":{"type":"string"}}"#.into()),
+        (
+            "dropped_commands",
+            counts(
+                "Payloads the world dropped",
+                &["malformed", "version", "invalid", "wrong_agent", "operator"],
+            ),
+        ),
+        ("model", r#"{"type":"string"}"#.into()),
+        ("max_tilt_deg", r#"{"type":"number"}"#.into()),
+        ("watchdog_hovers", r#"{"type":"integer"}"#.into()),
+        ("watchdog_landings", r#"{"type":"integer"}"#.into()),
+        (
+            "mocap",
+            counts(
+                "The fake Vicon's counters",
+                &[
+                    "frames_captured",
+                    "frames_published",
+                    "frames_dropped",
+                    "frames_stalled",
+                    "restarts",
+                    "occluded",
+                    "outliers",
+                ],
+            ),
+        ),
+        (
+            "sensing_service",
+            sensing_status().replacen(r#""type":"object""#, r#""type":["object","null"]"#, 1),
+        ),
+        (
+            "success",
+            r#"{"type":"boolean","description":"converged, no collision, no ground contact"}"#.into(),
+        ),
+        (
+            "landing",
+            r#"{"type":"string","enum":["ordered","straight","none"]}"#.into(),
+        ),
+        ("landing_forced", r#"{"type":"integer"}"#.into()),
+    ];
+    let props: Vec<String> = fields.iter().map(|(k, v)| format!(r#""{k}":{v}"#)).collect();
+    format!(
+        r#"{{"type":"object","title":"End-of-mission summary (summary.json)","properties":{{{}}}}}"#,
+        props.join(",")
+    )
 }
 
 fn sensing_status() -> String {
@@ -261,7 +344,43 @@ mod tests {
                 status: SensingStatus::default(),
             },
         );
-        let (_, text) = schema(Kind::Summary);
-        serde_json::from_str::<Value>(&text).unwrap();
+        check(Kind::Summary, &example_summary());
+    }
+
+    /// A summary with every optional part present, so nested counters are checked too.
+    fn example_summary() -> Summary {
+        Summary {
+            scenario: "s".into(),
+            formation: "f".into(),
+            clock: "lockstep".into(),
+            converged: true,
+            formation_error: 0.001,
+            converged_threshold: 0.01,
+            time_to_converge_s: Some(3.0),
+            min_separation_m: 0.4,
+            collisions: 0,
+            ground_contacts: 0,
+            agents: 1,
+            steps: 10,
+            sim_time_s: 0.2,
+            wall_time_s: 0.1,
+            late_steps: 0,
+            final_positions: vec![[0.0; 3]],
+            landed_positions: vec![[0.0; 3]],
+            end_reason: "converged".into(),
+            gridlock: false,
+            gridlock_events: 0,
+            faults: vec!["kill_agent 0".into()],
+            dropped_commands: DropCounts::default(),
+            model: "kinematic".into(),
+            max_tilt_deg: 0.0,
+            watchdog_hovers: 0,
+            watchdog_landings: 0,
+            mocap: Some(MocapCounters::default()),
+            sensing_service: Some(SensingStatus::default()),
+            success: true,
+            landing: "ordered".into(),
+            landing_forced: 0,
+        }
     }
 }

@@ -62,14 +62,27 @@ pub trait Validate {
 }
 
 pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
-    // Serialising our own plain structs into a Vec cannot fail.
-    postcard::to_allocvec(&(PROTOCOL_VERSION, msg)).expect("postcard encoding of a Skein message")
+    // Serialise into this thread's scratch buffer, then copy out once, exactly sized:
+    // growing a fresh Vec byte by byte cost a reallocation every few fields (about a
+    // seventh of an in-process mission's time).
+    thread_local! {
+        static SCRATCH: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    SCRATCH.with(|b| {
+        let mut buf = b.take();
+        encode_into(msg, &mut buf);
+        let out = buf.clone();
+        b.replace(buf);
+        out
+    })
 }
 
 /// Encode into a reusable buffer (no allocation once the buffer has grown).
 pub fn encode_into<T: Serialize>(msg: &T, buf: &mut Vec<u8>) {
     buf.clear();
-    let out = postcard::to_extend(&(PROTOCOL_VERSION, msg), std::mem::take(buf)).expect("postcard encoding");
+    // Serialising our own plain structs into a Vec cannot fail.
+    let out = postcard::to_extend(&(PROTOCOL_VERSION, msg), std::mem::take(buf))
+        .expect("postcard encoding of a Skein message");
     *buf = out;
 }
 

@@ -208,6 +208,27 @@ pub struct Summary {
     /// The sensing service's last status (`sensing.source = "vicon"`).
     #[serde(default)]
     pub sensing_service: Option<SensingStatus>,
+    /// The mission succeeded: converged, with no collision and no ground contact over the
+    /// whole run (take-off, formation and landing). `converged` alone says nothing of
+    /// safety (see [`Summary::judged`]).
+    #[serde(default)]
+    pub success: bool,
+    /// How the swarm landed: "ordered" (lowest first, to clear spots), "straight" (all
+    /// straight down at once: `mission.landing = "straight"`, or an e-stop), "none".
+    #[serde(default)]
+    pub landing: String,
+    /// Ordered landing: vehicles released while something was still in their way, because
+    /// nothing else could move.
+    #[serde(default)]
+    pub landing_forced: u64,
+}
+
+impl Summary {
+    /// Set `success` from the fields it depends on.
+    pub fn judged(mut self) -> Summary {
+        self.success = self.converged && self.collisions == 0 && self.ground_contacts == 0;
+        self
+    }
 }
 
 /// What a receiver dropped, by class.

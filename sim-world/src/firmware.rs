@@ -32,6 +32,10 @@ pub enum FlightMode {
     Landed,
     /// `crazyflie` firmware: the watchdog cut the motors in the air; falling.
     Falling,
+    /// Ordered landing: holding position until the ground station releases it.
+    Holding,
+    /// Ordered landing: flying level to above its landing spot (`hold_xy`).
+    Transit,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -70,6 +74,9 @@ const HOLD_GAIN: f64 = 2.0;
 /// A dynamic vehicle has reached its take-off height within this (m) and this speed (m/s).
 const TAKEOFF_TOL_M: f64 = 0.01;
 const TAKEOFF_TOL_V: f64 = 0.05;
+/// A dynamic vehicle is above its landing spot within this (m); it then descends, the
+/// position hold taking out what is left.
+const SPOT_TOL_M: f64 = 0.01;
 
 impl Firmware {
     pub fn new(hover_after_s: f64, land_after_s: f64, deadbeat: bool, pos: [f64; 3]) -> Firmware {
@@ -146,6 +153,32 @@ impl Firmware {
         };
     }
 
+    /// Ordered landing: hold the current position until `land_at`.
+    pub fn hold(&mut self, pos: [f64; 3]) {
+        if matches!(
+            self.mode,
+            FlightMode::Landing | FlightMode::Landed | FlightMode::Grounded
+        ) {
+            return;
+        }
+        self.hold_xy = [pos[0], pos[1]];
+        self.target_z = pos[2];
+        self.mode = FlightMode::Holding;
+    }
+
+    /// Ordered landing: fly level to above `spot`, then land there.
+    pub fn land_at(&mut self, spot: [f64; 2], pos: [f64; 3]) {
+        if matches!(
+            self.mode,
+            FlightMode::Landing | FlightMode::Landed | FlightMode::Grounded
+        ) {
+            return;
+        }
+        self.hold_xy = spot;
+        self.target_z = pos[2];
+        self.mode = FlightMode::Transit;
+    }
+
     /// The vehicle is on the ground during landing: motors off.
     pub fn touched_down(&mut self) {
         if self.mode == FlightMode::Landing {
@@ -202,6 +235,12 @@ impl Firmware {
                 self.watchdog_hovers += 1;
             }
         }
+        if self.mode == FlightMode::Transit {
+            let off = (self.hold_xy[0] - pos[0]).hypot(self.hold_xy[1] - pos[1]);
+            if off <= if self.deadbeat { 1e-9 } else { SPOT_TOL_M } {
+                self.mode = FlightMode::Landing;
+            }
+        }
         let k = if self.deadbeat { 1.0 / dt } else { HOLD_GAIN };
         let hold = |xy: [f64; 2]| [(xy[0] - pos[0]) * k, (xy[1] - pos[1]) * k];
         match self.mode {
@@ -213,6 +252,21 @@ impl Firmware {
             }
             FlightMode::Flying => self.setpoint,
             FlightMode::Hovering => [0.0; 3],
+            FlightMode::Holding => {
+                let [x, y] = hold(self.hold_xy);
+                [x, y, (self.target_z - pos[2]) * k]
+            }
+            FlightMode::Transit => {
+                // Level, at the landing speed at most.
+                let [x, y] = hold(self.hold_xy);
+                let s = x.hypot(y);
+                let c = if s > mission.land_speed {
+                    mission.land_speed / s
+                } else {
+                    1.0
+                };
+                [x * c, y * c, (self.target_z - pos[2]) * k]
+            }
             FlightMode::Falling => {
                 // Motors off: nothing but gravity (it was level and hovering before).
                 self.fall_vz -= GRAVITY * dt;
@@ -242,6 +296,7 @@ mod tests {
             land: true,
             land_speed: 0.3,
             hold_converged_s: None,
+            landing: skein_config::scenario::Landing::Ordered,
         }
     }
 
@@ -323,5 +378,48 @@ mod tests {
         f.setpoint(2.3, [0.0, 0.0, 0.0], 0.02, &m);
         assert_eq!(f.mode, FlightMode::Landed);
         assert!(!f.motors_on());
+    }
+
+    #[test]
+    fn ordered_landing_holds_then_flies_level_to_its_spot_then_descends() {
+        let m = mission();
+        let dt = 0.02;
+        let mut p = [0.0, 0.0, 1.0];
+        let mut f = Firmware::new(0.5, 2.0, true, p);
+        f.start_formation(0.0);
+        f.hold(p);
+        assert_eq!(f.mode, FlightMode::Holding);
+        let drift = [0.01, 0.0, 0.99];
+        let back = f.setpoint(0.0, drift, dt, &m);
+        assert!(
+            (back[0] + 0.5).abs() < 1e-9 && back[1] == 0.0 && (back[2] - 0.5).abs() < 1e-9,
+            "back to where it was held: {back:?}"
+        );
+        f.land_at([0.1, 0.0], p);
+        let mut t = 0.0;
+        for _ in 0..1000 {
+            let v = f.setpoint(t, p, dt, &m);
+            if f.mode == FlightMode::Transit {
+                assert!(
+                    v[0].hypot(v[1]) <= m.land_speed + 1e-12,
+                    "level leg at the landing speed: {v:?}"
+                );
+                assert_eq!(v[2], 0.0, "level");
+            }
+            for k in 0..3 {
+                p[k] += v[k] * dt;
+            }
+            t += dt;
+            if p[2] <= 1e-9 {
+                f.touched_down();
+                break;
+            }
+        }
+        assert!(
+            (p[0] - 0.1).abs() < 1e-9 && p[1].abs() < 1e-9,
+            "landed on its spot: {p:?}"
+        );
+        assert_eq!(f.mode, FlightMode::Landed, "{p:?}");
+        assert!(!f.in_formation_flight(), "a ground touch now is no crash");
     }
 }

@@ -25,6 +25,7 @@ pub mod faults;
 pub mod firmware;
 pub mod gridlock;
 pub mod intake;
+pub mod landing;
 pub mod lockstep;
 pub mod metrics;
 pub mod mocap;

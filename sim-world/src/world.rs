@@ -6,7 +6,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use skein_config::scenario::{SensingSource, Start, VehicleModel, Yaw};
+use skein_config::scenario::{Landing, SensingSource, Start, VehicleModel, Yaw};
 use skein_config::Scenario;
 use skein_protocol::{
     cmd_flags, vehicle_flags, CmdVel, MocapFrame, OperatorAction, Phase, Sensing, SensingStatus, Summary,
@@ -17,6 +17,7 @@ use crate::disturbance::{downwash, perturb_command, WindField};
 use crate::firmware::{Firmware, FlightMode};
 use crate::frames::{frame_rotation, to_world};
 use crate::gridlock::GridlockWatch;
+use crate::landing::LandingPlan;
 use crate::metrics::{formation_error, Separation};
 use crate::mocap::FakeVicon;
 use crate::nearby::NearbyRange;
@@ -56,6 +57,8 @@ pub struct World {
     sensing_status: Option<SensingStatus>,
     /// `disturbance.command_tilt_deg`: each agent's fixed rotation of its command.
     command_tilts: Vec<nalgebra::Rotation3<f64>>,
+    /// `mission.landing = "ordered"`: the landing order, once landing began.
+    landing: Option<LandingPlan>,
 }
 
 /// Why start positions could not be drawn.
@@ -156,6 +159,7 @@ impl World {
             max_tilt: 0.0,
             sensing_status: None,
             command_tilts,
+            landing: None,
         })
     }
 
@@ -272,6 +276,13 @@ impl World {
             OperatorAction::Land => self.begin_landing("operator-land"),
             OperatorAction::EmergencyStop => {
                 self.estop = true;
+                if self.phase == Phase::Landing {
+                    // Already landing in order: everything still up drops straight down now.
+                    self.landing = None;
+                    for (f, v) in self.firmware.iter_mut().zip(&self.vehicles) {
+                        f.land(v.pos);
+                    }
+                }
                 self.begin_landing("emergency-stop");
             }
         }
@@ -287,11 +298,53 @@ impl World {
         self.end_reason.get_or_insert_with(|| reason.to_owned());
         if self.scenario.mission.land || self.estop {
             self.phase = Phase::Landing;
-            for (f, v) in self.firmware.iter_mut().zip(&self.vehicles) {
-                f.land(v.pos);
+            if self.estop || self.scenario.mission.landing == Landing::Straight {
+                for (f, v) in self.firmware.iter_mut().zip(&self.vehicles) {
+                    f.land(v.pos);
+                }
+            } else {
+                let pos = self.positions();
+                let down = self.down();
+                for (f, v) in self.firmware.iter_mut().zip(&self.vehicles) {
+                    f.hold(v.pos);
+                }
+                self.landing = Some(LandingPlan::new(&pos, &down, self.landing_gap()));
+                self.release_landings();
             }
         } else {
             self.phase = Phase::Done;
+        }
+    }
+
+    /// Vehicles on the ground with their motors off.
+    fn down(&self) -> Vec<bool> {
+        self.firmware
+            .iter()
+            .map(|f| matches!(f.mode, FlightMode::Landed | FlightMode::Grounded))
+            .collect()
+    }
+
+    /// The clearance the landing order keeps between spots and paths: the avoidance
+    /// cylinder's radius when avoidance is on, and never less than two vehicle radii plus
+    /// 5 cm.
+    fn landing_gap(&self) -> f64 {
+        let touch = 2.0 * self.scenario.vehicle.radius + 0.05;
+        if self.scenario.avoidance.enabled {
+            self.scenario.avoidance.radius.max(touch)
+        } else {
+            touch
+        }
+    }
+
+    /// Ordered landing: send the vehicles the plan releases now to their spots.
+    fn release_landings(&mut self) {
+        let pos = self.positions();
+        let down = self.down();
+        let Some(plan) = &mut self.landing else {
+            return;
+        };
+        for i in plan.release(&pos, &down) {
+            self.firmware[i].land_at(plan.spot(i), pos[i]);
         }
     }
 
@@ -375,6 +428,7 @@ impl World {
                 }
             }
             Phase::Landing => {
+                self.release_landings();
                 if self
                     .firmware
                     .iter()
@@ -478,7 +532,18 @@ impl World {
             watchdog_landings: self.firmware.iter().filter(|f| f.watchdog_landed).count() as u64,
             mocap: self.vicon.as_ref().map(|v| v.counters),
             sensing_service: self.sensing_status,
+            success: false,
+            landing: if !self.scenario.mission.land {
+                "none"
+            } else if self.landing.is_some() {
+                "ordered"
+            } else {
+                "straight"
+            }
+            .into(),
+            landing_forced: self.landing.as_ref().map_or(0, |p| p.forced),
         }
+        .judged()
     }
 }
 

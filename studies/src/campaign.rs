@@ -264,8 +264,10 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
 fn band_line(label: &str, rows: &[&Row]) -> String {
     let m = rows.len();
     let conv = rows.iter().filter(|r| r.s.converged).count();
+    let success = rows.iter().filter(|r| r.s.success).count();
     let grid = rows.iter().filter(|r| r.s.gridlock).count();
     let collisions: u64 = rows.iter().map(|r| r.s.collisions).sum();
+    let ground: u64 = rows.iter().map(|r| r.s.ground_contacts).sum();
     let min_sep = rows
         .iter()
         .map(|r| r.s.min_separation_m)
@@ -273,7 +275,7 @@ fn band_line(label: &str, rows: &[&Row]) -> String {
     let mut t: Vec<f64> = rows.iter().filter_map(|r| r.s.time_to_converge_s).collect();
     t.sort_by(f64::total_cmp);
     format!(
-        "| {label} | {m} | {conv} ({:.1}%) | {collisions} | {min_sep:.3} m | {grid} | {:.1} s | {:.1} s |",
+        "| {label} | {m} | {conv} ({:.1}%) | {success} | {collisions} | {ground} | {min_sep:.3} m | {grid} | {:.1} s | {:.1} s |",
         100.0 * conv as f64 / m.max(1) as f64,
         quantile(&t, 0.5),
         quantile(&t, 0.95),
@@ -352,6 +354,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
     let all: Vec<&Row> = rows.iter().collect();
     let m = rows.len() as f64;
     let conv = rows.iter().filter(|r| r.s.converged).count();
+    let success = rows.iter().filter(|r| r.s.success).count();
+    let forced: u64 = rows.iter().map(|r| r.s.landing_forced).sum();
     let grid = rows.iter().filter(|r| r.s.gridlock).count();
     let grid_any = rows.iter().filter(|r| r.s.gridlock_events > 0).count();
     let colliding = rows.iter().filter(|r| r.s.collisions > 0).count();
@@ -366,8 +370,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
     t_conv.sort_by(f64::total_cmp);
     let (median, p95) = (quantile(&t_conv, 0.5), quantile(&t_conv, 0.95));
     let mut bands = String::from(
-        "| agents | missions | converged | collisions | smallest separation | gridlock | median t_conv | p95 t_conv |\n\
-         |---|---|---|---|---|---|---|---|\n",
+        "| agents | missions | converged | success | collisions | ground contacts | smallest separation | gridlock | median t_conv | p95 t_conv |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
     );
     // Size bands of at most 5 agents each.
     let mut lo = a.min_agents;
@@ -393,6 +397,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
          | ground contacts | {ground} |\n\
          | smallest separation seen | {min_sep:.3} m |\n\
          | converged (error < 1%) | {conv}/{} ({:.1}%) |\n\
+         | success (converged, no collision, no ground contact) | {success}/{} |\n\
+         | landing | {} ({forced} forced releases) |\n\
          | gridlock at the end | {grid}/{} ({:.1}%) |\n\
          | gridlock at some point | {grid_any}/{} |\n\
          | time to converge (simulated) | median {median:.1} s, p95 {p95:.1} s |\n\
@@ -408,6 +414,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         rows.len(),
         100.0 * conv as f64 / m.max(1.0),
         rows.len(),
+        rows.first().map_or("-", |r| r.s.landing.as_str()),
+        rows.len(),
         100.0 * grid as f64 / m.max(1.0),
         rows.len(),
         jobs,
@@ -419,7 +427,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         .map(|(k, r)| {
             serde_json::json!({
                 "mission": k, "seed": r.seed, "agents": r.n, "edges": r.edges,
-                "converged": r.s.converged, "formation_error": r.s.formation_error,
+                "converged": r.s.converged, "success": r.s.success, "formation_error": r.s.formation_error,
+                "landing": r.s.landing, "landing_forced": r.s.landing_forced,
                 "time_to_converge_s": r.s.time_to_converge_s, "min_separation_m": r.s.min_separation_m,
                 "collisions": r.s.collisions, "ground_contacts": r.s.ground_contacts,
                 "gridlock": r.s.gridlock, "gridlock_events": r.s.gridlock_events,
@@ -431,7 +440,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
     let json = serde_json::json!({
         "missions": rows.len(), "rejected": rejected, "failed": failed,
         "avoidance": a.avoidance, "mode": mode.name(), "jobs": jobs,
-        "converged": conv, "gridlock": grid, "gridlock_any": grid_any,
+        "converged": conv, "success": success, "landing_forced": forced, "gridlock": grid, "gridlock_any": grid_any,
         "collisions": collisions, "missions_with_collisions": colliding, "ground_contacts": ground,
         "min_separation_m": min_sep, "median_time_to_converge_s": median, "p95_time_to_converge_s": p95,
         "wall_time_s": wall, "runs": runs,

@@ -17,7 +17,9 @@ const RUNS: usize = 5;
 const AGENTS: usize = 16;
 
 fn formation() -> String {
-    // Two staggered rings of 8, 1.2 m apart vertically.
+    // Two staggered rings of 8, 1.2 m apart vertically (the take-off height, 1.3 m, keeps
+    // the lower ring off the ground). With cylinder avoidance this start ends in gridlock
+    // (issue 15); the bench measures speed, the outcome only has to agree.
     let pts: Vec<String> = (0..AGENTS)
         .map(|i| {
             let layer = (i / 8) as f64;
@@ -48,7 +50,7 @@ fn scenario(dir: &Path) -> std::path::PathBuf {
          [vehicle]\nmodel = \"kinematic\"\nmax_speed = 0.5\nradius = 0.1\n\n\
          [sensing]\nnoise_std = 0.002\nyaw = \"random\"\n\n\
          [clock]\nmode = \"lockstep\"\nrate_hz = 50.0\n\n\
-         [mission]\ntakeoff_height = 0.7\n",
+         [mission]\ntakeoff_height = 1.3\n",
         starts.join(", ")
     );
     let p = dir.join("scenario.toml");

@@ -15,6 +15,19 @@ pub struct Mission {
     pub land_speed: f64,
     /// End the formation phase early once the error stayed below the threshold this long.
     pub hold_converged_s: Option<f64>,
+    /// How the swarm lands at the end of the mission (an e-stop always drops straight down).
+    pub landing: Landing,
+}
+
+/// `mission.landing`: the order in which the ground station lands the vehicles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Landing {
+    /// Lowest first, each to a spot clear of every other spot, released only when nothing
+    /// airborne is in its way (see `skein-world`'s landing module). The default.
+    Ordered,
+    /// Every vehicle straight down at once (Skein before 0.7; stacked formations collide).
+    Straight,
 }
 
 #[derive(Deserialize)]
@@ -30,6 +43,8 @@ pub(super) struct RawMission {
     land_speed: f64,
     #[serde(default)]
     hold_converged_s: Option<f64>,
+    #[serde(default = "d_landing")]
+    landing: Landing,
 }
 
 impl Default for RawMission {
@@ -40,6 +55,7 @@ impl Default for RawMission {
             land: d_land(),
             land_speed: d_land_v(),
             hold_converged_s: None,
+            landing: d_landing(),
         }
     }
 }
@@ -56,6 +72,9 @@ fn d_land() -> bool {
 fn d_land_v() -> f64 {
     0.3
 }
+fn d_landing() -> Landing {
+    Landing::Ordered
+}
 
 impl RawMission {
     pub(super) fn check(self, path: &Path) -> Result<Mission, ConfigError> {
@@ -69,6 +88,7 @@ impl RawMission {
             land: self.land,
             land_speed: positive(path, "mission.land_speed", self.land_speed)?,
             hold_converged_s,
+            landing: self.landing,
         })
     }
 }
@@ -88,12 +108,13 @@ mod tests {
                 land: true,
                 land_speed: 0.3,
                 hold_converged_s: None,
+                landing: Landing::Ordered,
             }
         );
         assert_eq!(
             parses(&base_with(
                 "mission",
-                "takeoff_height=0\ntakeoff_speed=1\nland=false\nland_speed=0.5\nhold_converged_s=3"
+                "takeoff_height=0\ntakeoff_speed=1\nland=false\nland_speed=0.5\nhold_converged_s=3\nlanding=\"straight\""
             ))
             .mission,
             Mission {
@@ -102,6 +123,7 @@ mod tests {
                 land: false,
                 land_speed: 0.5,
                 hold_converged_s: Some(3.0),
+                landing: Landing::Straight,
             }
         );
     }

@@ -45,6 +45,7 @@
 //! rate_hz = 50.0
 //! [mission]
 //! takeoff_height = 0.7
+//! landing = "ordered"            # lowest first, to clear spots; or "straight"
 //! ```
 //!
 //! The file is split by section: each section's module holds its public type, its raw (as
@@ -81,7 +82,7 @@ pub use avoidance::{Avoidance, AvoidanceMode};
 pub use clock::{Clock, ClockMode};
 pub use disturbance::{CommandScale, Disturbance, Downwash, Wind};
 pub use faults::{Fault, OperatorFault};
-pub use mission::Mission;
+pub use mission::{Landing, Mission};
 pub use mocap::{Mocap, Occlusion, OcclusionStyle, Window};
 pub use sensing::{Sensing, SensingFrame, SensingSource, Yaw};
 pub use start::Start;
