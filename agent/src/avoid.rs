@@ -37,6 +37,7 @@
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
+use skein_config::scenario::Escape;
 use skein_protocol::{cmd_flags, Measurement};
 
 /// Angular tolerance (radians) for "on the boundary" and for ties.
@@ -64,6 +65,8 @@ pub struct AvoidOptions {
     /// Neighbours farther than this (horizontally for cylinders, in 3D for spheres) are
     /// ignored. Must be at least `radius`.
     pub activation: f64,
+    /// What a stopped vehicle does (cylinder modes; see [`climb_out`]).
+    pub escape: Escape,
 }
 
 impl AvoidOptions {
@@ -76,6 +79,7 @@ impl AvoidOptions {
             radius: 0.45,
             height: 1.0,
             activation: 0.55,
+            escape: Escape::None,
         }
     }
 
@@ -127,6 +131,65 @@ pub fn avoid(u: [f64; 3], seen: &[Measurement], o: &AvoidOptions) -> Avoided {
         }
         Mode::Sphere => sphere_exact(u, seen, o),
     }
+}
+
+/// Two vehicles closer than this in height count as level: the higher id is the upper one.
+/// Larger than the measurement noise (1 cm at most in Skein's studies), so both see the
+/// same order.
+const LEVEL_BAND_M: f64 = 0.1;
+
+/// After being stopped this long (s), a vehicle no longer waits for level neighbours of
+/// higher id: they may not be stopped themselves, so they would never climb.
+pub const CLIMB_PATIENCE_S: f64 = 2.0;
+
+/// `escape = "climb"`: a vehicle that cylinder avoidance has stopped (`flags` has BLOCKED)
+/// climbs over what stops it, when no vehicle whose cylinder reaches it is above it within
+/// the keep-out radius horizontally, and,
+/// of level ones (within 0.1 m), none has a higher id unless it has been stopped for
+/// [`CLIMB_PATIENCE_S`] already (`stopped_s`, the agent's own count; `me`, its own id). It
+/// climbs at the horizontal speed its law asked for (`law`), so it stops when the law
+/// does. Once above their cylinders they no longer block it, it flies on over them, and
+/// the vertical guard keeps it from descending onto one. Each vehicle decides from its own
+/// measurements and the ids it measures, and nothing above it is climbed into. Sphere
+/// mode already turns commands in 3D: unchanged there, as with `Escape::None`.
+#[allow(clippy::too_many_arguments)]
+pub fn climb_out(
+    vel: [f64; 3],
+    flags: u8,
+    law: [f64; 3],
+    seen: &[Measurement],
+    o: &AvoidOptions,
+    me: u32,
+    stopped_s: f64,
+) -> ([f64; 3], u8) {
+    if o.escape != Escape::Climb
+        || flags & cmd_flags::BLOCKED == 0
+        || !matches!(o.mode, Mode::Cylinder | Mode::Grid { .. })
+    {
+        return (vel, flags);
+    }
+    let reach = o.vertical_reach();
+    let patient = stopped_s >= CLIMB_PATIENCE_S;
+    let mut pressed = false;
+    for m in seen {
+        let [x, y, z] = m.rel;
+        if planar(x, y) >= o.activation || z.abs() >= reach {
+            continue;
+        }
+        pressed = true;
+        // Above and overlapping horizontally: climbing would enter its cylinder from
+        // below. Above but off to the side, it is passed at a safe horizontal distance.
+        let above = z > LEVEL_BAND_M && planar(x, y) < o.radius;
+        let level_first = z.abs() <= LEVEL_BAND_M && m.id > me && !patient;
+        if above || level_first {
+            return (vel, flags);
+        }
+    }
+    let climb = planar(law[0], law[1]);
+    if !pressed || climb <= vel[2] {
+        return (vel, flags);
+    }
+    ([vel[0], vel[1], climb], flags | cmd_flags::AVOIDING)
 }
 
 /// Wrap an angle to (-pi, pi].
@@ -463,6 +526,65 @@ mod tests {
         }
         let miss = (q[0] - along * v[0] / s).hypot(q[1] - along * v[1] / s);
         miss >= radius - 1e-9
+    }
+
+    #[test]
+    fn a_stopped_vehicle_climbs_over_only_when_nothing_is_above_it() {
+        let climb = AvoidOptions {
+            escape: Escape::Climb,
+            ..opts(Mode::Cylinder)
+        };
+        let out = |seen: &[Measurement], o: &AvoidOptions, me: u32, stopped_s: f64| {
+            let u = [0.3, 0.0, 0.0];
+            let a = avoid(u, seen, o);
+            assert!(a.flags & cmd_flags::BLOCKED != 0, "{a:?}");
+            (
+                climb_out(a.vel, a.flags, u, seen, o, me, stopped_s),
+                (a.vel, a.flags),
+            )
+        };
+        // Inside three neighbours' cylinders (ahead, left, right), level with them: only
+        // going back (180 degrees) is clear, so avoidance stops it.
+        let seen = [
+            m(1, [0.4, 0.0, 0.02]),
+            m(2, [0.0, 0.4, -0.03]),
+            m(3, [0.0, -0.4, 0.0]),
+        ];
+        // Agent 5 is the upper one of all (level, higher id): it climbs at 0.3 m/s.
+        let ((v, f), _) = out(&seen, &climb, 5, 0.0);
+        assert_eq!(v, [0.0, 0.0, 0.3]);
+        assert!(f & cmd_flags::AVOIDING != 0 && f & cmd_flags::BLOCKED != 0);
+        // Agent 0 (lower id than all three) waits at first, as with no escape...
+        let (climbed, stopped) = out(&seen, &climb, 0, 1.0);
+        assert_eq!(climbed, stopped);
+        // ...and climbs once it has been stopped for the patience time.
+        assert_eq!(out(&seen, &climb, 0, CLIMB_PATIENCE_S).0 .0[2], 0.3);
+        // One neighbour 0.2 m above: never climbs into it, however long it waited.
+        let above = [
+            m(1, [0.4, 0.0, 0.02]),
+            m(2, [0.0, 0.4, 0.2]),
+            m(3, [0.0, -0.4, 0.0]),
+        ];
+        let (climbed, stopped) = out(&above, &climb, 5, 10.0);
+        assert_eq!(climbed, stopped);
+        // All below it by more than the level band: climbs whatever the ids.
+        let below = [
+            m(7, [0.4, 0.0, -0.15]),
+            m(8, [0.0, 0.4, -0.2]),
+            m(9, [0.0, -0.4, -0.3]),
+        ];
+        assert_eq!(out(&below, &climb, 5, 0.0).0 .0[2], 0.3);
+        // The paper's avoidance (no escape) never climbs.
+        let (climbed, stopped) = out(&seen, &opts(Mode::Cylinder), 5, 10.0);
+        assert_eq!(climbed, stopped);
+        // A command avoidance only turned is left alone.
+        let near = [m(1, [0.5, 0.3, 0.0])];
+        let turned = avoid([0.3, 0.0, 0.0], &near, &climb);
+        assert!(turned.flags & cmd_flags::BLOCKED == 0);
+        assert_eq!(
+            climb_out(turned.vel, turned.flags, [0.3, 0.0, 0.0], &near, &climb, 5, 10.0),
+            (turned.vel, turned.flags)
+        );
     }
 
     #[test]

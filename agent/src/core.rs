@@ -10,7 +10,7 @@ use std::time::Instant;
 use skein_config::{AgentConfig, ConfigError, GainsFile};
 use skein_protocol::{cmd_flags, AgentStatus, CmdVel};
 
-use crate::avoid::{AvoidOptions, Mode};
+use crate::avoid::{climb_out, AvoidOptions, Mode};
 use crate::control::{Controller, LawOptions};
 use crate::gridlock::BlockedWatch;
 use crate::intake::{Accepted, Dropped, Intake};
@@ -45,6 +45,7 @@ pub fn avoid_options(c: &AgentConfig) -> AvoidOptions {
         radius: a.radius,
         height: a.height,
         activation: a.activation,
+        escape: a.escape,
     }
 }
 
@@ -100,7 +101,18 @@ impl AgentCore {
             Accepted::New(s) => s,
             Accepted::Repeat => return Ok(Reply::Repeat),
         };
-        let cmd = self.controller.step(&s.neighbors);
+        let mut cmd = self.controller.step(&s.neighbors);
+        // `escape = "climb"` needs how long avoidance has held this agent, which only the
+        // watch below knows; the law and avoidance themselves stay memoryless.
+        (cmd.vel, cmd.flags) = climb_out(
+            cmd.vel,
+            cmd.flags,
+            cmd.law,
+            &s.neighbors,
+            self.controller.avoidance(),
+            self.id,
+            self.watch.blocked_for_s(s.stamp_ns),
+        );
         let c = &mut self.intake.counters;
         if cmd.flags & cmd_flags::AVOIDING != 0 {
             c.avoiding += 1;

@@ -621,6 +621,7 @@ fn compute_per_step(budget: usize) -> Vec<Value> {
                 radius: 0.45,
                 height: 1.0,
                 activation: 0.55,
+                escape: skein_config::scenario::Escape::None,
             })
             .with_swarm_size(k as u32 + 1);
         // Neighbours on a spiral, the first one inside the avoidance region.

@@ -104,6 +104,7 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
                     "the graph can stabilise this formation (lambda_min = {:.7})",
                     d.report.lambda_min()
                 );
+                warn_ill_conditioned(&opts, d.report.lambda_min());
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -122,11 +123,26 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
         Ok(report) => {
             println!("{report}");
             println!("wrote {}", out.display());
+            warn_ill_conditioned(&opts, report.lambda_min());
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => {
             eprintln!("skein design: {}: {e}", a.formation.display());
             Ok(ExitCode::FAILURE)
         }
+    }
+}
+
+/// Below this trace-normalised lambda_min, missions from random starts often crawl or stop
+/// short of the formation (docs/SAFETY.md, "Why missions fail").
+const WELL_CONDITIONED: f64 = 0.3;
+
+fn warn_ill_conditioned(opts: &DesignOptions, lambda_min: f64) {
+    if opts.normalisation == Normalisation::Trace && lambda_min < WELL_CONDITIONED {
+        println!(
+            "warning: lambda_min = {lambda_min:.3} is below {WELL_CONDITIONED}: in Skein's campaign such graphs \
+             converged slowly or not at all from random starts (docs/SAFETY.md); add sensing edges \
+             (a larger k or range; `skein campaign --min-lambda` shows the effect)"
+        );
     }
 }

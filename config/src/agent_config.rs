@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{parse_json, read, ConfigError};
-use crate::scenario::AvoidanceMode;
+use crate::scenario::{AvoidanceMode, Escape};
 use crate::Scenario;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -63,6 +63,9 @@ pub struct AgentAvoidance {
     /// Grid mode: number of candidate headings.
     #[serde(default = "d_headings")]
     pub headings: u32,
+    /// What the vehicle does while avoidance holds it still.
+    #[serde(default = "d_escape")]
+    pub escape: Escape,
 }
 
 impl Default for AgentAvoidance {
@@ -74,6 +77,7 @@ impl Default for AgentAvoidance {
             height: d_height(),
             activation: d_activation(),
             headings: d_headings(),
+            escape: d_escape(),
         }
     }
 }
@@ -104,6 +108,9 @@ fn d_activation() -> f64 {
 }
 fn d_headings() -> u32 {
     50
+}
+fn d_escape() -> Escape {
+    Escape::Climb
 }
 
 impl AgentConfig {
@@ -138,6 +145,7 @@ impl AgentConfig {
                 height: a.height,
                 activation: a.activation,
                 headings: a.headings,
+                escape: a.escape,
             },
         }
     }

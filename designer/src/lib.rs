@@ -22,6 +22,7 @@ use openblas_src as _; // links the system OpenBLAS that clarabel's SDP code cal
 mod blocks;
 mod checks;
 mod closed_form;
+mod densify;
 mod error;
 mod graph;
 /// The structure-exploiting interior-point solver behind [`Method::Ipm`]. Public so that
@@ -44,6 +45,7 @@ use skein_config::{AgentGains, Formation, GainsFile, NeighborGain};
 
 pub use checks::{Measured, Report};
 pub use closed_form::complete_graph_gains;
+pub use densify::{design_with_min_lambda, Densified};
 pub use error::DesignError;
 pub use graph::GraphSummary;
 pub use kernel::PLANAR_STD_Z;

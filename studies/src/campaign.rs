@@ -22,7 +22,7 @@ use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use skein_config::Scenario;
-use skein_designer::{design, DesignOptions};
+use skein_designer::{design_with_min_lambda, DesignOptions};
 use skein_protocol::Summary;
 
 use crate::mission::{fly, Mode};
@@ -47,6 +47,24 @@ pub struct CampaignArgs {
     /// avoidance (for comparison).
     #[arg(long, default_value = "cylinder", value_parser = ["cylinder", "grid", "sphere", "off"])]
     pub avoidance: String,
+    /// What a vehicle stopped by avoidance does: `none` waits (the paper), `climb` climbs
+    /// over (docs/SAFETY.md). Default: the scenario default (climb).
+    #[arg(long, value_parser = ["none", "climb"])]
+    pub escape: Option<String>,
+    /// Scale-term gain relative to lambda_min (as `skein design --scale-gain`).
+    #[arg(long, default_value_t = DesignOptions::default().scale_gain)]
+    pub scale_gain: f64,
+    /// Vertical-offset term gain relative to lambda_min (as `skein design --vertical-gain`).
+    #[arg(long, default_value_t = DesignOptions::default().vertical_gain)]
+    pub vertical_gain: f64,
+    /// The designer adds sensing edges (shortest first) until the gain's trace-normalised
+    /// lambda_min reaches this (0: fly the drawn graph as it is).
+    #[arg(long, default_value_t = 0.3)]
+    pub min_lambda: f64,
+    /// Land every mission at the end (the ground station's ordered landing), so collisions
+    /// count from the start to the ground; without it missions end in the air.
+    #[arg(long)]
+    pub land: bool,
     /// Formation-phase length (simulated seconds); missions end earlier once converged.
     #[arg(long, default_value_t = 120.0)]
     pub duration_s: f64,
@@ -168,17 +186,18 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
          [sensing]\nnoise_std = {noise:.4}\nyaw = \"random\"\n\n\
          [avoidance]\n{avoid}\n\n\
          [clock]\nmode = \"lockstep\"\nrate_hz = 50.0\nstep_timeout_s = 2.0\n\n\
-         [mission]\ntakeoff_height = 0.0\nland = false\nhold_converged_s = 3.0\n",
+         [mission]\ntakeoff_height = 0.0\nland = {land}\nhold_converged_s = 3.0\n",
         n = dr.n,
         e = dr.edges.len(),
         dur = a.duration_s,
         lo = -side / 2.0,
         hi = side / 2.0,
         noise = dr.noise,
-        avoid = if a.avoidance == "off" {
-            "enabled = false".to_owned()
-        } else {
-            format!("mode = \"{}\"", a.avoidance)
+        land = a.land,
+        avoid = match (a.avoidance.as_str(), &a.escape) {
+            ("off", _) => "enabled = false".to_owned(),
+            (m, Some(e)) => format!("mode = \"{m}\"\nescape = \"{e}\""),
+            (m, None) => format!("mode = \"{m}\""),
         },
     );
     let p = dir.join("scenario.toml");
@@ -189,7 +208,10 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
 struct Row {
     seed: u64,
     n: usize,
+    /// Sensing edges flown, and how many of them the designer added to the drawn graph.
     edges: usize,
+    added: usize,
+    lambda_min: f64,
     s: Summary,
 }
 
@@ -209,18 +231,34 @@ fn attempt(a: &CampaignArgs, seed: u64) -> anyhow::Result<Attempt> {
     let (h_gap, v_gap) = (0.7, 0.8);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n = rng.gen_range(a.min_agents..=a.max_agents);
-    let dr = draw(&mut rng, n, h_gap, v_gap);
+    let mut dr = draw(&mut rng, n, h_gap, v_gap);
+    let drawn_edges = dr.edges.len();
     let dir = a.out.join(format!("seed-{seed}"));
-    let scenario_path = write_files(&dir, seed, seed, &dr, a)?;
-    let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let gains = match design(&scenario.formation, &DesignOptions::default()) {
-        Ok(d) => d.gains,
+    let mut scenario_path = write_files(&dir, seed, seed, &dr, a)?;
+    let mut scenario = Scenario::load(&scenario_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let opts = DesignOptions {
+        scale_gain: a.scale_gain,
+        vertical_gain: a.vertical_gain,
+        ..DesignOptions::default()
+    };
+    let gains = match design_with_min_lambda(&scenario.formation, &opts, a.min_lambda) {
+        Ok(d) => {
+            if !d.added.is_empty() {
+                // The designer chose a denser sensing graph: the mission flies it.
+                dr.edges.extend(d.added.iter().map(|&(i, j)| [i, j]));
+                dr.edges.sort();
+                scenario_path = write_files(&dir, seed, seed, &dr, a)?;
+                scenario = Scenario::load(&scenario_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+            }
+            d.design.gains
+        }
         Err(e) => {
             std::fs::write(dir.join("rejected.txt"), format!("{e}\n"))?;
             let _ = std::fs::rename(&dir, a.out.join(format!("rejected-seed-{seed}")));
             return Ok(Attempt::Rejected);
         }
     };
+    let gains_lambda = gains.lambda_min;
     let gains_path = dir.join("gains.json");
     gains.write(&gains_path)?;
     let mode = Mode::from_flag(a.in_process);
@@ -229,6 +267,8 @@ fn attempt(a: &CampaignArgs, seed: u64) -> anyhow::Result<Attempt> {
             seed,
             n,
             edges: dr.edges.len(),
+            added: dr.edges.len() - drawn_edges,
+            lambda_min: gains_lambda,
             s,
         }))),
         Err(e) => Ok(Attempt::Failed(format!("seed {seed}: {e:#}"))),
@@ -391,7 +431,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
          | missions flown | {} ({} designer rejections skipped, {} failed to run) |\n\
          | agents per mission | {}..={} |\n\
          | law | paper's law (2) + Skein's vertical-offset term |\n\
-         | avoidance | {} |\n\
+         | avoidance | {}, escape {} |\n\
+         | graph | drawn 3-5 nearest, then edges added to lambda_min >= {} ({} missions, {} edges) |\n\
          | mode | {} |\n\
          | collisions (centres < 2 x 0.1 m) | **{collisions}** in {colliding} missions |\n\
          | ground contacts | {ground} |\n\
@@ -410,6 +451,10 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         a.min_agents,
         a.max_agents,
         a.avoidance,
+        a.escape.as_deref().unwrap_or("default"),
+        a.min_lambda,
+        rows.iter().filter(|r| r.added > 0).count(),
+        rows.iter().map(|r| r.added).sum::<usize>(),
         mode.name(),
         rows.len(),
         100.0 * conv as f64 / m.max(1.0),
@@ -427,6 +472,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         .map(|(k, r)| {
             serde_json::json!({
                 "mission": k, "seed": r.seed, "agents": r.n, "edges": r.edges,
+                "edges_added": r.added, "lambda_min": r.lambda_min,
                 "converged": r.s.converged, "success": r.s.success, "formation_error": r.s.formation_error,
                 "landing": r.s.landing, "landing_forced": r.s.landing_forced,
                 "time_to_converge_s": r.s.time_to_converge_s, "min_separation_m": r.s.min_separation_m,
@@ -439,7 +485,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         .collect();
     let json = serde_json::json!({
         "missions": rows.len(), "rejected": rejected, "failed": failed,
-        "avoidance": a.avoidance, "mode": mode.name(), "jobs": jobs,
+        "avoidance": a.avoidance, "escape": a.escape, "min_lambda": a.min_lambda, "mode": mode.name(), "jobs": jobs,
         "converged": conv, "success": success, "landing_forced": forced, "gridlock": grid, "gridlock_any": grid_any,
         "collisions": collisions, "missions_with_collisions": colliding, "ground_contacts": ground,
         "min_separation_m": min_sep, "median_time_to_converge_s": median, "p95_time_to_converge_s": p95,

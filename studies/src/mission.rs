@@ -76,7 +76,7 @@ pub fn design_to(
     formation: &skein_config::Formation,
     opts: &DesignOptions,
     out: &Path,
-) -> anyhow::Result<String> {
+) -> anyhow::Result<skein_designer::Report> {
     let spinner =
         skein_deploy::progress::Spinner::new(format!("designing gains for {} agents (SDP)", formation.n()));
     let d = design(formation, opts);
@@ -85,7 +85,7 @@ pub fn design_to(
     d.gains
         .write(out)
         .with_context(|| format!("writing {}", out.display()))?;
-    Ok(d.report.to_string())
+    Ok(d.report)
 }
 
 /// The gains to fly: `gains`, else the scenario's `gains`, else designed now into
@@ -116,7 +116,10 @@ pub fn resolve_gains(
             let report = design_to(&scenario.formation, &DesignOptions::default(), &p)
                 .with_context(|| format!("designing gains for {}", scenario.formation_path.display()))?;
             if progress {
-                println!("  gains designed: {}", report.lines().nth(1).unwrap_or_default());
+                println!(
+                    "  gains designed: {}",
+                    report.to_string().lines().nth(1).unwrap_or_default()
+                );
             }
             Ok(p)
         }

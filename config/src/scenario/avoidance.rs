@@ -16,6 +16,32 @@ pub struct Avoidance {
     pub activation: f64,
     pub headings: u32,
     pub gridlock_after_s: f64,
+    /// What a vehicle that avoidance has stopped does (Skein's addition; the paper stops).
+    pub escape: Escape,
+}
+
+/// `avoidance.escape`: what a vehicle does while avoidance holds it still (cylinder and
+/// grid modes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Escape {
+    /// Wait until a heading frees up (the paper's avoidance as flown; Skein's default
+    /// before 0.7).
+    None,
+    /// Climb over (the default): a stopped vehicle that is the upper one of every vehicle whose cylinder
+    /// it is pressed against (higher, or level within 0.1 m and of higher id, both from its
+    /// own measurements) climbs at its law's horizontal speed until it clears their
+    /// cylinders' tops, then flies on over them.
+    Climb,
+}
+
+impl Escape {
+    pub fn name(self) -> &'static str {
+        match self {
+            Escape::None => "none",
+            Escape::Climb => "climb",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -56,6 +82,8 @@ pub(super) struct RawAvoidance {
     headings: u32,
     #[serde(default = "d_gridlock")]
     gridlock_after_s: f64,
+    #[serde(default = "d_escape")]
+    escape: Escape,
 }
 
 impl Default for RawAvoidance {
@@ -68,6 +96,7 @@ impl Default for RawAvoidance {
             activation: d_av_activation(),
             headings: d_av_headings(),
             gridlock_after_s: d_gridlock(),
+            escape: d_escape(),
         }
     }
 }
@@ -93,6 +122,9 @@ fn d_av_headings() -> u32 {
 fn d_gridlock() -> f64 {
     5.0
 }
+fn d_escape() -> Escape {
+    Escape::Climb
+}
 
 impl RawAvoidance {
     pub(super) fn check(self, path: &Path) -> Result<Avoidance, ConfigError> {
@@ -104,6 +136,7 @@ impl RawAvoidance {
             activation: positive(path, "avoidance.activation", self.activation)?,
             headings: self.headings,
             gridlock_after_s: positive(path, "avoidance.gridlock_after_s", self.gridlock_after_s)?,
+            escape: self.escape,
         };
         // Neighbours farther than `activation` are ignored (docs/SAFETY.md): a smaller value
         // would ignore a vehicle already inside the keep-out radius, and make the vertical
@@ -134,7 +167,7 @@ mod tests {
     fn explicit_avoidance_parses() {
         let a = parses(&base_with(
             "avoidance",
-            "enabled=false\nmode='grid'\nradius=0.3\nheight=0.8\nactivation=0.3\nheadings=36\ngridlock_after_s=2",
+            "enabled=false\nmode='grid'\nradius=0.3\nheight=0.8\nactivation=0.3\nheadings=36\ngridlock_after_s=2\nescape='none'",
         ))
         .avoidance;
         assert_eq!(
@@ -147,12 +180,11 @@ mod tests {
                 activation: 0.3,
                 headings: 36,
                 gridlock_after_s: 2.0,
+                escape: Escape::None,
             }
         );
-        assert_eq!(
-            parses(&base_with("avoidance", "")).avoidance.gridlock_after_s,
-            5.0
-        );
+        let d = parses(&base_with("avoidance", "")).avoidance;
+        assert_eq!((d.gridlock_after_s, d.escape), (5.0, Escape::Climb));
         assert_eq!(
             [
                 AvoidanceMode::Cylinder,

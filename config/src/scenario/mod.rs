@@ -78,7 +78,7 @@ use check::positive;
 
 // Every type keeps the path it had before the split: `skein_config::scenario::Fault`, ...
 pub use agent::AgentOptions;
-pub use avoidance::{Avoidance, AvoidanceMode};
+pub use avoidance::{Avoidance, AvoidanceMode, Escape};
 pub use clock::{Clock, ClockMode};
 pub use disturbance::{CommandScale, Disturbance, Downwash, Wind};
 pub use faults::{Fault, OperatorFault};
