@@ -796,15 +796,17 @@ async fn mission(
     spec.clock = Some(clock);
     // A benchmark measures the swarm, not the recorder (its cost: BENCHMARKS.md).
     spec.observer = skein_deploy::ObserverOptions::off();
-    if agents == Agents::Reflex {
-        spec.agent_stand_in = Some(skein_deploy::StandIn {
-            program: binary("skein-echo")?,
-            args: vec!["reflex".into(), "--agent".into(), "{id}".into()],
-        });
-    }
     let cpu_before = skein_deploy::cpu_seconds("self").unwrap_or(0.0);
-    let outcome = run_mission(spec)
-        .await
+    let outcome = match agents {
+        Agents::Reflex => {
+            let reflex = skein_deploy::StandIn {
+                program: binary("skein-echo")?,
+                args: vec!["reflex".into(), "--agent".into(), "{id}".into()],
+            };
+            skein_deploy::run_mission_with_stand_in(spec, reflex).await
+        }
+        Agents::Real => run_mission(spec).await,
+    }
         .with_context(|| format!("mission with {n} agents ({mode})"))?;
     if !outcome.early_exits.is_empty() {
         bail!("agents exited early: {:?}", outcome.early_exits);

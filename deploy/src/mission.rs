@@ -41,14 +41,13 @@ pub struct MissionSpec {
     pub t0: Instant,
     /// Mutual TLS on the bus (a CA and one certificate per process, on top of the logins).
     pub tls: bool,
-    /// Benchmarks only: run this program in place of `skein-agent` (`skein bench` measures
-    /// the floor with `skein-echo reflex`, a bare Zenoh client that answers every
-    /// measurement with a zero command).
-    pub agent_stand_in: Option<StandIn>,
 }
 
-/// A program that takes an agent's place: its arguments, with `{id}` replaced by the agent's
-/// id, after the bus options (`--connect`, `--swarm`); it gets the agent's login.
+/// Benchmarks only ([`run_mission_with_stand_in`]): a program that takes every agent's
+/// place (`skein bench` measures the floor with `skein-echo reflex`, a bare Zenoh client
+/// that answers every measurement with a zero command). Its arguments, with `{id}` replaced
+/// by the agent's id, follow the bus options (`--connect`, `--swarm`); it gets the agent's
+/// login. Kept out of [`MissionSpec`], which holds only what a mission needs.
 #[derive(Debug, Clone)]
 pub struct StandIn {
     pub program: PathBuf,
@@ -69,7 +68,6 @@ impl MissionSpec {
             restart_crashed: false,
             announce: false,
             t0: Instant::now(),
-            agent_stand_in: None,
             tls: false,
         }
     }
@@ -140,8 +138,14 @@ fn login_env(secrets: &Secrets, sdir: &Path, role: Role) -> Vec<(String, String)
     env
 }
 
-/// The processes of a local swarm, with credentials written to `run_dir/secrets/`.
-pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Result<SwarmPlan> {
+/// The processes of a local swarm, with credentials written to `run_dir/secrets/`; every
+/// agent is `skein-agent` unless a benchmark's `stand_in` takes its place.
+pub fn plan(
+    spec: &MissionSpec,
+    endpoint: &str,
+    secrets: &Secrets,
+    stand_in: Option<&StandIn>,
+) -> anyhow::Result<SwarmPlan> {
     let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
     let creds = |role: Role| login_env(secrets, &sdir, role);
     let router = ProcSpec {
@@ -205,7 +209,7 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
     let agent_bin = binary("skein-agent")?;
     let agents = (0..spec.scenario.formation.n() as u32)
         .map(|i| -> anyhow::Result<ProcSpec> {
-            let (program, mut args) = match &spec.agent_stand_in {
+            let (program, mut args) = match stand_in {
                 None => {
                     let gains = std::path::absolute(&spec.gains_path)?;
                     let dir = std::path::absolute(spec.run_dir.join("agents"))?;
@@ -222,7 +226,7 @@ pub fn plan(spec: &MissionSpec, endpoint: &str, secrets: &Secrets) -> anyhow::Re
                     (s.program.clone(), args)
                 }
             };
-            if spec.agent_stand_in.is_none() {
+            if stand_in.is_none() {
                 args.extend(common.iter().cloned());
             }
             Ok(ProcSpec {
@@ -260,6 +264,15 @@ pub fn write_agent_config(scenario: &Scenario, i: u32, gains: &Path, dir: &Path)
 }
 
 pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
+    launch(spec, None).await
+}
+
+/// [`run_mission`] with `stand_in` in place of every `skein-agent` (benchmarks only).
+pub async fn run_mission_with_stand_in(spec: MissionSpec, stand_in: StandIn) -> anyhow::Result<MissionOutcome> {
+    launch(spec, Some(&stand_in)).await
+}
+
+async fn launch(spec: MissionSpec, stand_in: Option<&StandIn>) -> anyhow::Result<MissionOutcome> {
     let n = spec.scenario.formation.n();
     let keys = Keys::new(&spec.swarm)?;
     std::fs::create_dir_all(&spec.run_dir).with_context(|| format!("creating {}", spec.run_dir.display()))?;
@@ -275,7 +288,7 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
     // Absolute: the configs name the TLS files by path, and children may run elsewhere.
     let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
     secrets.write(&sdir, &keys, &sdir.join(USERS_FILE))?;
-    let mut swarm = Swarm::start_router(plan(&spec, &endpoint, &secrets)?).await?;
+    let mut swarm = Swarm::start_router(plan(&spec, &endpoint, &secrets, stand_in)?).await?;
     let result = fly(&spec, &keys, &endpoint, &secrets, &mut swarm).await;
     swarm.shutdown(Duration::from_secs(3)).await;
     if spec.announce {
