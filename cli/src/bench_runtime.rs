@@ -807,7 +807,7 @@ async fn mission(
         }
         Agents::Real => run_mission(spec).await,
     }
-        .with_context(|| format!("mission with {n} agents ({mode})"))?;
+    .with_context(|| format!("mission with {n} agents ({mode})"))?;
     if !outcome.early_exits.is_empty() {
         bail!("agents exited early: {:?}", outcome.early_exits);
     }

@@ -33,7 +33,8 @@ pub mod swarm;
 pub mod tls;
 
 pub use mission::{
-    cpu_seconds, run_mission, run_mission_with_stand_in, CpuTimes, MissionOutcome, MissionSpec, StandIn, Startup,
+    cpu_seconds, run_mission, run_mission_with_stand_in, CpuTimes, MissionOutcome, MissionSpec, StandIn,
+    Startup,
 };
 pub use observer::ObserverOptions;
 pub use swarm::{Member, Swarm};

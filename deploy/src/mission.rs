@@ -268,7 +268,10 @@ pub async fn run_mission(spec: MissionSpec) -> anyhow::Result<MissionOutcome> {
 }
 
 /// [`run_mission`] with `stand_in` in place of every `skein-agent` (benchmarks only).
-pub async fn run_mission_with_stand_in(spec: MissionSpec, stand_in: StandIn) -> anyhow::Result<MissionOutcome> {
+pub async fn run_mission_with_stand_in(
+    spec: MissionSpec,
+    stand_in: StandIn,
+) -> anyhow::Result<MissionOutcome> {
     launch(spec, Some(&stand_in)).await
 }
 
