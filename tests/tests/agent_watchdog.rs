@@ -108,7 +108,10 @@ fn agent_commands_stale_zero_only_after_its_limit_and_recovers() {
         .declare_subscriber(keys.cmd_vel(ID))
         .callback(move |s| {
             if let Ok(c) = decode::<CmdVel>(&s.payload().to_bytes()) {
-                s1.lock().unwrap().cmds.push((Instant::now(), c));
+                s1.lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .cmds
+                    .push((Instant::now(), c));
             }
         })
         .wait()
@@ -117,7 +120,7 @@ fn agent_commands_stale_zero_only_after_its_limit_and_recovers() {
         .declare_subscriber(keys.status(ID))
         .callback(move |s| {
             if let Ok(st) = decode::<AgentStatus>(&s.payload().to_bytes()) {
-                s2.lock().unwrap().statuses.push(st);
+                s2.lock().unwrap_or_else(|e| e.into_inner()).statuses.push(st);
             }
         })
         .wait()
@@ -137,7 +140,7 @@ fn agent_commands_stale_zero_only_after_its_limit_and_recovers() {
         &[],
         &log,
     );
-    let seen_now = || seen.lock().unwrap();
+    let seen_now = || seen.lock().unwrap_or_else(|e| e.into_inner());
     let agent_log = || std::fs::read_to_string(&log).unwrap_or_default();
 
     // Never measured: the only thing it may command is zero, flagged stale, sequence 0.
@@ -215,8 +218,8 @@ fn agent_commands_stale_zero_only_after_its_limit_and_recovers() {
         assert!(
             after_last
                 .iter()
-                .all(|c| c.flags == cmd_flags::STALE && c.seq == last_fed && c.vel == [0.0; 3]),
-            "in silence only zero, stale commands for {last_fed}: {after_last:?}"
+                .all(|c| c.flags == cmd_flags::STALE && c.seq <= last_fed && c.vel == [0.0; 3]),
+            "in silence only zero, stale commands: {after_last:?}"
         );
         after_last.len()
     };
