@@ -27,6 +27,11 @@ fn campaign(out: &Path, extra: &[&str]) -> (std::process::Output, Value) {
     let o = skein(&args, Duration::from_secs(600));
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        matches!(o.status.code(), Some(0 | 3)),
+        "skein campaign failed: {:?}\nstdout:\n{stdout}\nstderr:\n{stderr}",
+        o.status
+    );
     let json = read_json(&out.join("campaign.json"));
     // Exit 0 exactly when no mission collided and none failed to run (3 otherwise).
     let clean = json["collisions"] == 0 && json["failed"].as_array().unwrap().is_empty();
@@ -89,7 +94,10 @@ fn check_consistent(out: &Path, stdout: &str, json: &Value, missions: usize) {
                 .starts_with("rejected-seed-")
         })
         .count() as u64;
-    assert_eq!(rejected_dirs, rejected, "rejected directories against campaign.json");
+    assert_eq!(
+        rejected_dirs, rejected,
+        "rejected directories against campaign.json"
+    );
     assert!(seeds.windows(2).all(|w| w[0] < w[1]), "{seeds:?}");
 
     // The printed rows, one per mission, in order.
@@ -150,10 +158,7 @@ fn check_consistent(out: &Path, stdout: &str, json: &Value, missions: usize) {
         .unwrap_or_else(|| panic!("no overall line in campaign.md:\n{md}"));
     let cells: Vec<&str> = all.split('|').map(str::trim).collect();
     assert_eq!(cells[2], missions.to_string(), "{all}");
-    assert!(
-        cells[3].starts_with(&format!("{} (", json["converged"])),
-        "{all}"
-    );
+    assert!(cells[3].starts_with(&format!("{} (", json["converged"])), "{all}");
     assert_eq!(cells[4], json["success"].to_string(), "{all}");
     assert_eq!(cells[5], json["collisions"].to_string(), "{all}");
     assert_eq!(cells[6], json["ground_contacts"].to_string(), "{all}");

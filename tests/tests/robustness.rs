@@ -34,7 +34,10 @@ fn study(only: &str) -> Vec<Value> {
         "skein robustness failed\nstdout:\n{stdout}\nstderr:\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let rows = read_json(&out.join("robustness.json")).as_array().unwrap().clone();
+    let rows = read_json(&out.join("robustness.json"))
+        .as_array()
+        .unwrap()
+        .clone();
 
     let md = std::fs::read_to_string(out.join("robustness.md")).unwrap();
     assert!(stdout.contains(&md), "robustness.md is the printed table");
@@ -54,12 +57,12 @@ fn study(only: &str) -> Vec<Value> {
         let error = r["formation_error"].as_f64().unwrap() * 100.0;
         assert_eq!(cells[5], format!("{error:.3}%"), "{line}");
         let t = r["time_to_converge_s"].as_f64();
+        assert_eq!(cells[6], t.map_or("-".into(), |t| format!("{t:.1} s")), "{line}");
         assert_eq!(
-            cells[6],
-            t.map_or("-".into(), |t| format!("{t:.1} s")),
-            "{line}"
+            t.is_some(),
+            converged,
+            "{name}: a time to converge exactly when converged"
         );
-        assert_eq!(t.is_some(), converged, "{name}: a time to converge exactly when converged");
         let min_sep = r["min_separation_m"].as_f64().unwrap();
         assert_eq!(cells[7], format!("{min_sep:.3} m"), "{line}");
         assert_eq!(cells[8], r["collisions"].to_string(), "{line}");
@@ -93,7 +96,13 @@ fn rotation_of_u_about_z_converges_below_90_degrees_and_fails_above() {
     let rows = study("rotation");
     assert_eq!(
         names(&rows),
-        ["rotation-30", "rotation-60", "rotation-85", "rotation-95", "rotation-120"]
+        [
+            "rotation-30",
+            "rotation-60",
+            "rotation-85",
+            "rotation-95",
+            "rotation-120"
+        ]
     );
     for r in &rows {
         let (name, converged) = (&r["name"], r["converged"] == true);
@@ -110,7 +119,12 @@ fn a_tilted_gravity_estimate_converges_without_collision() {
     let rows = study("command-tilt");
     assert_eq!(
         names(&rows),
-        ["command-tilt-10", "command-tilt-30", "command-tilt-60", "command-tilt-85"]
+        [
+            "command-tilt-10",
+            "command-tilt-30",
+            "command-tilt-60",
+            "command-tilt-85"
+        ]
     );
     for r in &rows {
         let name = &r["name"];
