@@ -11,8 +11,9 @@
 //!
 //! How: while `lambda_min` (or the graph's stabilisability) falls short, add the shortest
 //! missing edge (by desired distance: the pair nearest each other in the formation, which
-//! a range-limited sensor sees first) and design again. Each step is one SDP, tiny next to
-//! a mission; a complete graph is the end of the road.
+//! a range-limited sensor sees first) and design again; from 20 agents on, the n/10
+//! shortest at once. Each step is one SDP, tiny next to a mission; a complete graph is the
+//! end of the road.
 
 use skein_config::Formation;
 
@@ -60,10 +61,14 @@ pub fn design_with_min_lambda(
                 added,
             });
         }
-        let e = missing.remove(0);
-        f.edges.push(e);
+        // One edge a round below 20 agents; n/10 a round from there, so a large swarm needs
+        // tens of solves, not hundreds (it may overshoot the target by a few edges).
+        let batch = (f.points.len() / 10).max(1).min(missing.len());
+        for e in missing.drain(..batch) {
+            f.edges.push(e);
+            added.push(e);
+        }
         f.edges.sort_unstable();
-        added.push(e);
     }
 }
 
