@@ -71,6 +71,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // `skein run ... | head` must end quietly when the reader goes away, as Unix tools do,
+    // not panic in println! on EPIPE (Rust ignores SIGPIPE by default).
+    // SAFETY: called first thing, before any thread exists; restores the default action.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     skein_bus::init_logging("warn");
     // Before any thread: this process may host a router (`skein router`, the benchmark's
     // in-process router) as well as clients (the launcher's session).
