@@ -198,3 +198,21 @@ pub fn spawn_logged(program: &Path, args: &[String], envs: &[(String, String)], 
         .unwrap_or_else(|e| panic!("spawn {}: {e}", program.display()));
     KillOnDrop(child)
 }
+
+/// Gains for the paper's square pyramid (complete graph), designed by the real
+/// `skein design` into `dir/gains.json` (its formation goes to `dir/pyr.toml`).
+pub fn pyramid_gains(dir: &Path) -> PathBuf {
+    let f = dir.join("pyr.toml");
+    std::fs::write(
+        &f,
+        "name='pyr'\npoints=[[-0.5,0,0],[-0.5,-1,0],[0.5,-1,0],[0.5,0,0],[0,-0.5,1]]\ngraph='complete'\n",
+    )
+    .unwrap();
+    let g = dir.join("gains.json");
+    let o = skein(
+        &["design", f.to_str().unwrap(), "--out", g.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    g
+}

@@ -17,26 +17,10 @@ impl Drop for Kill {
     }
 }
 
-fn gains_file(dir: &std::path::Path) -> std::path::PathBuf {
-    let f = dir.join("pyr.toml");
-    std::fs::write(
-        &f,
-        "name='pyr'\npoints=[[-0.5,0,0],[-0.5,-1,0],[0.5,-1,0],[0.5,0,0],[0,-0.5,1]]\ngraph='complete'\n",
-    )
-    .unwrap();
-    let g = dir.join("gains.json");
-    let o = skein(
-        &["design", f.to_str().unwrap(), "--out", g.to_str().unwrap()],
-        Duration::from_secs(60),
-    );
-    assert!(o.status.success());
-    g
-}
-
 #[test]
 fn agent_drops_garbage_and_keeps_answering() {
     let dir = scratch("agent-garbage");
-    let gains = gains_file(&dir);
+    let gains = pyramid_gains(&dir);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()

@@ -27,23 +27,6 @@ const STALE_AFTER: Duration = Duration::from_millis(400);
 const ID: u32 = 2;
 const SWARM: &str = "watchdog";
 
-/// Gains for the square pyramid, designed by the real `skein design`.
-fn pyramid_gains(dir: &std::path::Path) -> std::path::PathBuf {
-    let f = dir.join("pyr.toml");
-    std::fs::write(
-        &f,
-        "name='pyr'\npoints=[[-0.5,0,0],[-0.5,-1,0],[0.5,-1,0],[0.5,0,0],[0,-0.5,1]]\ngraph='complete'\n",
-    )
-    .unwrap();
-    let g = dir.join("gains.json");
-    let o = skein(
-        &["design", f.to_str().unwrap(), "--out", g.to_str().unwrap()],
-        Duration::from_secs(60),
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    g
-}
-
 /// A measurement agent 2 accepts: two neighbours, both out of avoidance range, away from
 /// their desired offsets, so the law commands a non-zero velocity.
 fn measurement(seq: u64) -> Vec<u8> {
