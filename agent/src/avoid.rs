@@ -216,10 +216,13 @@ fn planar(x: f64, y: f64) -> f64 {
 /// is close enough to matter.
 fn blocked_interval(m: &Measurement, o: &AvoidOptions) -> Option<(f64, f64)> {
     let [x, y, z] = m.rel;
+    // Far above/below, far away, or exactly above/below: every horizontal direction
+    // moves away from it. (The height first: it needs no square root.)
+    if z.abs() >= o.vertical_reach() {
+        return None;
+    }
     let rho = planar(x, y);
-    if rho >= o.activation || z.abs() >= o.vertical_reach() || rho < 1e-9 {
-        // Far away, far above/below, or exactly above/below: every horizontal direction
-        // moves away from it.
+    if rho >= o.activation || rho < 1e-9 {
         return None;
     }
     let half = if rho > o.radius {
@@ -230,26 +233,57 @@ fn blocked_interval(m: &Measurement, o: &AvoidOptions) -> Option<(f64, f64)> {
     Some((y.atan2(x), half))
 }
 
-fn heading_free(theta: f64, seen: &[Measurement], o: &AvoidOptions) -> bool {
-    seen.iter()
-        .filter_map(|m| blocked_interval(m, o))
-        .all(|(beta, half)| wrap(theta - beta).abs() >= half - EPS)
+/// Whether heading `theta` is outside every blocked interval.
+fn heading_free(theta: f64, intervals: &[(f64, f64)]) -> bool {
+    intervals
+        .iter()
+        .all(|&(beta, half)| wrap(theta - beta).abs() >= half - EPS)
 }
+
+/// Most blocked intervals kept on the stack; more (a crowd of over 32 vehicles inside the
+/// activation distance) are computed into a heap buffer instead, with the same result.
+const STACK_INTERVALS: usize = 32;
 
 fn horizontal_exact(u: [f64; 3], seen: &[Measurement], o: &AvoidOptions) -> Avoided {
     let speed = u[0].hypot(u[1]);
     if speed < 1e-12 {
         return Avoided::unchanged(u);
     }
+    // Each active neighbour's interval once (its atan2 and asin), in measurement order,
+    // then every check against the list: the same numbers as computing them per check.
+    let active = seen.iter().filter_map(|m| blocked_interval(m, o));
+    let mut stack = [(0.0, 0.0); STACK_INTERVALS];
+    let mut heap = Vec::new();
+    let mut count = 0;
+    for iv in active {
+        if count < STACK_INTERVALS {
+            stack[count] = iv;
+        } else {
+            if heap.is_empty() {
+                heap.extend_from_slice(&stack);
+            }
+            heap.push(iv);
+        }
+        count += 1;
+    }
+    let intervals: &[(f64, f64)] = if count <= STACK_INTERVALS {
+        &stack[..count]
+    } else {
+        &heap
+    };
+    horizontal_exact_with(u, speed, intervals)
+}
+
+fn horizontal_exact_with(u: [f64; 3], speed: f64, intervals: &[(f64, f64)]) -> Avoided {
     let theta = u[1].atan2(u[0]);
-    if heading_free(theta, seen, o) {
+    if heading_free(theta, intervals) {
         return Avoided::unchanged(u);
     }
     // The nearest free heading is an end point of some blocked interval.
     let mut best: Option<f64> = None; // signed rotation
-    for (beta, half) in seen.iter().filter_map(|m| blocked_interval(m, o)) {
+    for &(beta, half) in intervals {
         for cand in [beta - half, beta + half] {
-            if !heading_free(cand, seen, o) {
+            if !heading_free(cand, intervals) {
                 continue;
             }
             let rot = wrap(cand - theta);
