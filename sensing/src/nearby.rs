@@ -60,7 +60,7 @@ pub fn add_nearby<R: Rng>(
             other.pos[1] - me.pos[1],
             other.pos[2] - me.pos[2],
         ];
-        if w[0].hypot(w[1]) >= range.horizontal || w[2].abs() >= range.vertical {
+        if w[2].abs() >= range.vertical || beyond_horizontal(w[0], w[1], range.horizontal) {
             continue;
         }
         let mut rel = to_frame(frame, w);
@@ -73,10 +73,67 @@ pub fn add_nearby<R: Rng>(
     }
 }
 
+/// `x.hypot(y) >= h`, exactly as `hypot` answers it, without calling it unless the
+/// answer is close: `hypot` is several times the cost of a square root, and this runs
+/// for every pair of vehicles every step. Outside a band of one part in 10^6 around `h`
+/// (far wider than the few ulps of error in `x*x + y*y` and in `hypot`), the squared
+/// distance decides the same way; inside it, and for anything unusual (non-finite or
+/// extreme values), `hypot` decides.
+#[inline]
+fn beyond_horizontal(x: f64, y: f64, h: f64) -> bool {
+    let s = x * x + y * y;
+    let h2 = h * h;
+    if (1e-100..1e100).contains(&h2) && s.is_finite() {
+        if s < h2 * (1.0 - 1e-6) {
+            return false;
+        }
+        if s > h2 * (1.0 + 1e-6) {
+            return true;
+        }
+    }
+    x.hypot(y) >= h
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn the_squared_shortcut_answers_as_hypot_does() {
+        let mut state = 99u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let h = 0.825;
+        for k in 0..200_000 {
+            // Mostly right at the boundary, some anywhere.
+            let (a, r) = (
+                rnd() * 3.2,
+                if k % 4 == 0 {
+                    rnd() * 2.0
+                } else {
+                    h * (1.0 + rnd() * 1e-5)
+                },
+            );
+            let (x, y) = (r * a.cos(), r * a.sin());
+            assert_eq!(beyond_horizontal(x, y, h), x.hypot(y) >= h, "{x} {y}");
+        }
+        for (x, y) in [
+            (f64::NAN, 0.0),
+            (f64::INFINITY, 0.0),
+            (0.0, f64::NEG_INFINITY),
+            (1e300, 1e300),
+            (0.0, 0.0),
+            (h, 0.0),
+            (0.0, -h),
+        ] {
+            assert_eq!(beyond_horizontal(x, y, h), x.hypot(y) >= h, "{x} {y}");
+        }
+    }
 
     #[test]
     fn adds_close_vehicles_once_in_own_frame() {
