@@ -2,6 +2,7 @@
 //! from the simulated vehicles, with the one definition of a measurement
 //! ([`skein_sensing::measure::measure_neighbors`]) that the sensing service also uses.
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
 
 use nalgebra::Rotation3;
@@ -13,6 +14,9 @@ use skein_sensing::measure::{measure_neighbors, MeasureOpts, Pose, RateGate};
 use skein_sensing::nearby::{add_nearby, NearbyRange};
 
 use crate::vehicle::Vehicle;
+
+/// A frame and the attitude's bits it was computed from.
+type CachedFrame = ([u64; 4], Rotation3<f64>);
 
 /// The world computes every agent's measurement itself (`sensing.source = "direct"`),
 /// at `rate_hz`, delivered `latency_s` later (whole world steps).
@@ -31,6 +35,11 @@ pub struct DirectSensing {
     /// (`None`: avoidance off). See [`skein_sensing::nearby`].
     pub nearby: Option<NearbyRange>,
     pub counters: SensingStatus,
+    /// Each agent's last frame, with the attitude (bit for bit) it was computed from: a
+    /// vehicle whose attitude did not change (every kinematic one) gets the very same
+    /// rotation again without its heading's trigonometry, twice a step. `tilts` is set
+    /// before the first step and never changes after.
+    frames: RefCell<Vec<Option<CachedFrame>>>,
 }
 
 impl DirectSensing {
@@ -44,11 +53,29 @@ impl DirectSensing {
             counters: SensingStatus::default(),
             tilts: Vec::new(),
             nearby: None,
+            frames: RefCell::new(Vec::new()),
         }
     }
 
     /// Agent `i`'s frame (frame-to-world): level or body, then its misalignment.
     pub fn frame_of(&self, i: usize, v: &Vehicle) -> Rotation3<f64> {
+        let q = &v.att;
+        let key = [q.i.to_bits(), q.j.to_bits(), q.k.to_bits(), q.w.to_bits()];
+        let mut frames = self.frames.borrow_mut();
+        if let Some(Some((k, r))) = frames.get(i) {
+            if *k == key {
+                return *r;
+            }
+        }
+        let r = self.compute_frame(i, v);
+        if frames.len() <= i {
+            frames.resize(i + 1, None);
+        }
+        frames[i] = Some((key, r));
+        r
+    }
+
+    fn compute_frame(&self, i: usize, v: &Vehicle) -> Rotation3<f64> {
         let r = frame_rotation(&v.att, self.opts.frame);
         match self.tilts.get(i) {
             Some(t) => r * t,
