@@ -13,6 +13,11 @@ const PROGRESS: f64 = 0.02;
 /// Fraction of a window's steps in which avoidance must be acting.
 const HELD_FRACTION: f64 = 0.5;
 
+/// Whether a vehicle's last command flags say avoidance turned or stopped it.
+pub fn avoidance_acted(cmd_flags: u8) -> bool {
+    cmd_flags & (cmd_flags::AVOIDING | cmd_flags::BLOCKED) != 0
+}
+
 #[derive(Debug, Clone)]
 pub struct GridlockWatch {
     after_s: f64,
@@ -39,12 +44,16 @@ impl GridlockWatch {
 
     /// One formation-phase step at mission time `t_s`.
     pub fn update(&mut self, t_s: f64, error: f64, converged: bool, vehicles: &[VehicleState]) {
+        let held = vehicles.iter().any(|v| avoidance_acted(v.cmd_flags));
+        self.update_held(t_s, error, converged, held);
+    }
+
+    /// [`GridlockWatch::update`] told only whether avoidance changed some vehicle's
+    /// command this step (`held`, see [`avoidance_acted`]).
+    pub fn update_held(&mut self, t_s: f64, error: f64, converged: bool, held: bool) {
         let (start, e0) = *self.window.get_or_insert((t_s, error));
         self.steps += 1;
-        if vehicles
-            .iter()
-            .any(|v| v.cmd_flags & (cmd_flags::AVOIDING | cmd_flags::BLOCKED) != 0)
-        {
+        if held {
             self.held_steps += 1;
         }
         if t_s - start < self.after_s - 1e-9 {

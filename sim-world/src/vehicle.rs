@@ -125,7 +125,17 @@ impl Vehicle {
     /// Advance by `h` tracking the world-frame velocity setpoint `v`. With `flying`, a
     /// touch of the ground counts as a contact (a crash on real hardware).
     pub fn step(&mut self, v: [f64; 3], h: f64, env: &Env, flying: bool) {
-        let v = clamp_speed(v, self.max_speed);
+        self.step_limited(self.limit(v), h, env, flying);
+    }
+
+    /// The setpoint `v` limited to this vehicle's speed, as [`Vehicle::step`] flies it.
+    pub fn limit(&self, v: [f64; 3]) -> [f64; 3] {
+        clamp_speed(v, self.max_speed)
+    }
+
+    /// [`Vehicle::step`] with a setpoint already [`Vehicle::limit`]ed (so the world limits
+    /// it once per step, not once per substep: the same numbers).
+    pub fn step_limited(&mut self, v: [f64; 3], h: f64, env: &Env, flying: bool) {
         match &mut self.dynamics {
             Dynamics::Kinematic => {
                 self.vel = v;

@@ -355,8 +355,12 @@ impl World {
         let mission = self.scenario.mission.clone();
         let n = self.n();
         if !matches!(self.phase, Phase::Waiting | Phase::Done) {
+            // Each setpoint limited to its vehicle's speed once, for all the substeps.
             let setpoints: Vec<[f64; 3]> = (0..n)
-                .map(|i| self.firmware[i].setpoint(t, self.vehicles[i].pos, self.dt, &mission))
+                .map(|i| {
+                    let sp = self.firmware[i].setpoint(t, self.vehicles[i].pos, self.dt, &mission);
+                    self.vehicles[i].limit(sp)
+                })
                 .collect();
             let h = self.dt / self.substeps as f64;
             let mut env = vec![Env::default(); n];
@@ -379,7 +383,7 @@ impl World {
                         continue;
                     }
                     let v = &mut self.vehicles[i];
-                    v.step(setpoints[i], h, &env[i], f.in_formation_flight());
+                    v.step_limited(setpoints[i], h, &env[i], f.in_formation_flight());
                     if f.mode == FlightMode::Landing && (v.on_ground() || v.pos[2] <= 1e-9) {
                         v.pos[2] = 0.0;
                         f.touched_down();
@@ -445,9 +449,14 @@ impl World {
             self.last_error = formation_error(&pos, &self.scenario.formation.points);
             if self.phase == Phase::Formation {
                 let converged = self.last_error < self.scenario.converged_threshold;
-                let vehicles = self.state().vehicles;
+                // The flags `state()` would report, without building the whole state
+                // (its headings' trigonometry) every step.
+                let held = self
+                    .held
+                    .iter()
+                    .any(|h| crate::gridlock::avoidance_acted(h.map_or(0, |h| h.flags)));
                 self.gridlock
-                    .update(self.t_s(), self.last_error, converged, &vehicles);
+                    .update_held(self.t_s(), self.last_error, converged, held);
             }
             if self.phase == Phase::Formation {
                 if self.last_error < self.scenario.converged_threshold {
