@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 use skein_agent::core::{AgentCore, Reply};
 use skein_config::scenario::{ClockMode, Fault, OperatorFault};
 use skein_config::{AgentConfig, GainsFile, Scenario};
-use skein_protocol::{decode, encode, AgentStatus, MocapFrame, OperatorAction, Phase, Summary};
+use skein_protocol::{decode, encode, encode_into, AgentStatus, MocapFrame, OperatorAction, Phase, Summary};
 use skein_sensing::service::SensingService;
 use skein_sim::faults::SensingFaults;
 use skein_sim::lockstep::{Decision, Lockstep};
@@ -138,7 +138,9 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
     let wall0 = Instant::now();
     // The protocol's clock never moves here: every answer is in before it is polled.
     let now = Duration::ZERO;
-    let mut bytes: Vec<Option<Vec<u8>>> = vec![None; n];
+    // Each agent's measurement bytes this step, if it gets one: buffers reused from step
+    // to step (the same bytes `encode` would give, without an allocation per message).
+    let mut bytes: Vec<(bool, Vec<u8>)> = vec![(false, Vec::new()); n];
 
     while !world.done() {
         let t = world.t_s();
@@ -187,9 +189,11 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
                 .collect();
             proto.begin(k, None, now);
             let (out, tick) = svc.step(k, world.t_ns(), frames.iter());
-            bytes.iter_mut().for_each(|b| *b = None);
+            bytes.iter_mut().for_each(|b| b.0 = false);
             for s in &out {
-                bytes[s.agent as usize] = Some(encode(s));
+                let b = &mut bytes[s.agent as usize];
+                encode_into(s, &mut b.1);
+                b.0 = true;
             }
             if let Some(apply) = proto.sensing_tick(&tick) {
                 for c in &apply {
@@ -201,12 +205,15 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
             let delivered = outputs::deliver_direct(&mut world, &mut faults);
             proto.begin(k, Some(outputs::expectations(&delivered)), now);
             for (b, s) in bytes.iter_mut().zip(&delivered) {
-                *b = s.as_ref().map(encode);
+                b.0 = s.is_some();
+                if let Some(s) = s {
+                    encode_into(s, &mut b.1);
+                }
             }
         }
         let t_wall = Instant::now();
         for (agent, b) in agents.iter_mut().zip(&bytes) {
-            let (Some(agent), Some(b)) = (agent, b) else {
+            let (Some(agent), (true, b)) = (agent, b) else {
                 continue;
             };
             if let Ok(Reply::Command(c)) = agent.on_measurement(b, t_wall) {

@@ -134,8 +134,20 @@ impl Validate for Sensing {
         // lists graph neighbours in increasing id order, which proves there are none
         // without allocating; any other order (vehicles added for avoidance come after the
         // graph's neighbours) is sorted first.
+        // Up to 64 ids are sorted on the stack (no allocation in the control step).
         if !self.neighbors.windows(2).all(|w| w[0].id < w[1].id) {
-            let mut ids: Vec<u32> = self.neighbors.iter().map(|m| m.id).collect();
+            let mut stack = [0u32; 64];
+            let mut heap = Vec::new();
+            let ids: &mut [u32] = if self.neighbors.len() <= stack.len() {
+                let ids = &mut stack[..self.neighbors.len()];
+                for (id, m) in ids.iter_mut().zip(&self.neighbors) {
+                    *id = m.id;
+                }
+                ids
+            } else {
+                heap.extend(self.neighbors.iter().map(|m| m.id));
+                &mut heap
+            };
             ids.sort_unstable();
             if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
                 return Err(format!("neighbour {} listed twice", w[0]));

@@ -21,7 +21,7 @@ pub mod codec;
 pub mod keys;
 pub mod msg;
 
-pub use codec::{decode, encode, DecodeError, Validate};
+pub use codec::{decode, encode, encode_into, DecodeError, Validate};
 pub use keys::{KeyError, Keys};
 pub use msg::*;
 
