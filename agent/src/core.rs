@@ -120,7 +120,13 @@ impl AgentCore {
         if cmd.flags & cmd_flags::BLOCKED != 0 {
             c.blocked += 1;
         }
-        let law_speed = cmd.law[0].hypot(cmd.law[1]).hypot(cmd.law[2]);
+        // The watch looks at the law's speed only for a stopped (BLOCKED) command; the
+        // hypot pair is skipped otherwise.
+        let law_speed = if cmd.flags & cmd_flags::BLOCKED != 0 {
+            cmd.law[0].hypot(cmd.law[1]).hypot(cmd.law[2])
+        } else {
+            0.0
+        };
         if self.watch.update(s.stamp_ns, cmd.flags, law_speed) {
             tracing::warn!(
                 agent = self.id,
