@@ -108,7 +108,9 @@ pub fn run_with_deadline(cmd: &mut Command, limit: Duration) -> Output {
                 String::from_utf8_lossy(&out.stderr)
             );
         }
-        std::thread::sleep(Duration::from_millis(20));
+        // Polled every millisecond: the exit time is part of what benches measure (a
+        // 20 ms poll added 0-20 ms to every in-process mission of ~0.15 s).
+        std::thread::sleep(Duration::from_millis(1));
     }
 }
 
