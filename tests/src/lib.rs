@@ -218,3 +218,19 @@ pub fn pyramid_gains(dir: &Path) -> PathBuf {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     g
 }
+
+/// A Zenoh router in this test process, listening on a free loopback port (no access
+/// control), on a one-thread runtime: the runtime, the endpoint for clients to connect
+/// to, and the router's own session (for the test's subscribers and publishers).
+pub fn loopback_router() -> (tokio::runtime::Runtime, String, zenoh::Session) {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let router = rt
+        .block_on(skein_bus::open_router(std::slice::from_ref(&endpoint), None))
+        .unwrap();
+    (rt, endpoint, router)
+}

@@ -21,15 +21,7 @@ impl Drop for Kill {
 fn agent_drops_garbage_and_keeps_answering() {
     let dir = scratch("agent-garbage");
     let gains = pyramid_gains(&dir);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let router = rt
-        .block_on(skein_bus::open_router(std::slice::from_ref(&endpoint), None))
-        .unwrap();
+    let (_rt, endpoint, router) = loopback_router();
     let keys = Keys::new("garbage").unwrap();
 
     let cmds: Arc<Mutex<Vec<CmdVel>>> = Arc::default();

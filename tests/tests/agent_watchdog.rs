@@ -75,15 +75,7 @@ fn agent_commands_stale_zero_only_after_its_limit_and_recovers() {
     let config_path = dir.join("agent-2.json");
     config.write(&config_path).unwrap();
 
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let router = rt
-        .block_on(skein_bus::open_router(std::slice::from_ref(&endpoint), None))
-        .unwrap();
+    let (_rt, endpoint, router) = loopback_router();
     let keys = Keys::new(SWARM).unwrap();
     let seen: Arc<Mutex<Seen>> = Arc::default();
     let (s1, s2) = (seen.clone(), seen.clone());

@@ -61,15 +61,7 @@ impl Harness {
     fn start(name: &str, extra: &str, clock: &str) -> Harness {
         let dir = scratch(name);
         let sc = scenario(&dir, extra);
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .unwrap();
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let router = rt
-            .block_on(skein_bus::open_router(std::slice::from_ref(&endpoint), None))
-            .unwrap();
+        let (rt, endpoint, router) = loopback_router();
         let keys = Keys::new(name).unwrap();
         let sensing: Arc<Mutex<Vec<Sensing>>> = Arc::default();
         let ticks: Arc<Mutex<Vec<SensingTick>>> = Arc::default();
