@@ -149,14 +149,23 @@ fn agent_drops_garbage_and_keeps_answering() {
     // Each bad payload is followed by a valid measurement, which must still be answered
     // (echoing its sequence number). Waiting for that answer also paces the puts, so the
     // agent's small latest-value queue never overwrites a bad payload before it is seen.
+    // A large bad payload travels in fragments and can land after the valid one, which it
+    // then replaces in that queue; so the valid one is sent again until answered, as the
+    // lock-step world re-sends (a repeat is answered with the same command and counted as
+    // a repeat, not as a second answer).
+    let mut resends = 0;
     for (k, (what, bytes)) in bad.into_iter().enumerate() {
         let seq = 100 + k as u64;
         put(bytes);
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
         put(valid(seq));
-        assert!(
-            wait_until(Duration::from_secs(10), || answered(seq)),
-            "no answer after a {what} payload"
-        );
+        let mut ok = wait_until(Duration::from_millis(250), || answered(seq));
+        while !ok && std::time::Instant::now() < deadline {
+            resends += 1;
+            put(valid(seq));
+            ok = wait_until(Duration::from_millis(250), || answered(seq));
+        }
+        assert!(ok, "no answer after a {what} payload");
         assert!(
             agent.0.try_wait().unwrap().is_none(),
             "agent died after a {what} payload"
@@ -213,7 +222,11 @@ fn agent_drops_garbage_and_keeps_answering() {
             .lock()
             .unwrap()
             .as_ref()
-            .is_some_and(|s| s.dropped_old == 1 && s.repeats == 1)),
+            // The one deliberate retry, plus any re-send above that reached the agent after
+            // its first copy had been answered.
+            .is_some_and(
+                |s| s.dropped_old == 1 && (1..=1 + resends).contains(&s.repeats)
+            )),
         "status counters: {:?}",
         status.lock().unwrap()
     );
