@@ -61,6 +61,10 @@ pub struct CampaignArgs {
     /// lambda_min reaches this (0: fly the drawn graph as it is).
     #[arg(long, default_value_t = 0.3)]
     pub min_lambda: f64,
+    /// Start every vehicle on the ground (same box, z = 0) and take off to 1.5 m before the
+    /// formation phase, instead of random starts in the air.
+    #[arg(long)]
+    pub ground_starts: bool,
     /// Land every mission at the end (the ground station's ordered landing), so collisions
     /// count from the start to the ground; without it missions end in the air.
     #[arg(long)]
@@ -181,12 +185,12 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
     let scenario = format!(
         "# campaign mission {k}: {n} agents, {e} edges\n\
          formation = \"formation.toml\"\nduration_s = {dur}\nseed = {seed}\n\n\
-         [start]\nrandom = {{ min = [{lo}, {lo}, 0.5], max = [{hi}, {hi}, 3.0], min_separation = 0.6 }}\n\n\
+         [start]\nrandom = {{ min = [{lo}, {lo}, {zlo}], max = [{hi}, {hi}, {zhi}], min_separation = 0.6 }}\n\n\
          [vehicle]\nmodel = \"kinematic\"\nmax_speed = 0.5\nradius = 0.1\n\n\
          [sensing]\nnoise_std = {noise:.4}\nyaw = \"random\"\n\n\
          [avoidance]\n{avoid}\n\n\
          [clock]\nmode = \"lockstep\"\nrate_hz = 50.0\nstep_timeout_s = 2.0\n\n\
-         [mission]\ntakeoff_height = 0.0\nland = {land}\nhold_converged_s = 3.0\n",
+         [mission]\ntakeoff_height = {takeoff}\nland = {land}\nhold_converged_s = 3.0\n",
         n = dr.n,
         e = dr.edges.len(),
         dur = a.duration_s,
@@ -194,6 +198,10 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
         hi = side / 2.0,
         noise = dr.noise,
         land = a.land,
+        // On the ground: every vehicle takes off straight up to 1.5 m first.
+        zlo = if a.ground_starts { 0.0 } else { 0.5 },
+        zhi = if a.ground_starts { 0.0 } else { 3.0 },
+        takeoff = if a.ground_starts { 1.5 } else { 0.0 },
         avoid = match (a.avoidance.as_str(), &a.escape) {
             ("off", _) => "enabled = false".to_owned(),
             (m, Some(e)) => format!("mode = \"{m}\"\nescape = \"{e}\""),
