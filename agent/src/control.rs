@@ -1,9 +1,17 @@
 //! The control law, in the agent's own frame:
 //!
 //! ```text
-//! u_i = sum_j A_ij q_j + k_d atan(|q_j| - d*_ij) q_j              (paper, law (2))
-//!     + e_z k_v sum_j atan(q_j,z - dz*_ij)                        (Skein, optional)
+//! u_i = sum_j A_ij q_j + k_d atan(|q_j| - s d*_ij) q_j            (paper, law (2))
+//!     + e_z k_v sum_j atan(q_j,z - s dz*_ij)                      (Skein, optional)
+//!     + k_g g_i + v_g                                             (Skein: leaders in a maneuver)
 //! ```
+//!
+//! `A_ij`, `d*` and `dz*` come from the gains row of the formation the operator's
+//! directive names (`formation`, one row per formation, all distributed before the
+//! flight); `s` is the directive's scale (1 unless the operator scales the formation). A
+//! leader's measurement may carry its goal point `g_i` (relative, in its own frame) and the
+//! goal's velocity `v_g`; nobody else's does. Without maneuvers the directive is
+//! `formation = 0, s = 1`, no goal: law (2) exactly as before.
 //!
 //! then saturated to `max_speed` and passed through collision avoidance
 //! ([`crate::avoid`]), which may turn it or stop it. `A_ij = [[a,-b,0],[b,a,0],[0,0,c]]` commutes with any
@@ -18,7 +26,7 @@
 //! exactly.
 
 use skein_config::{AgentGains, NeighborGain};
-use skein_protocol::Measurement;
+use skein_protocol::{Directive, Measurement};
 
 use crate::avoid::{avoid, AvoidOptions};
 
@@ -28,12 +36,17 @@ pub struct LawOptions {
     pub k_v: f64,
     pub vertical_term: bool,
     pub max_speed: f64,
+    /// Gain on a leader's goal point (1/s).
+    pub goal_gain: f64,
 }
 
 #[derive(Debug, Clone)]
 pub struct Controller {
-    /// Neighbour gains sorted by neighbour id (binary search, no allocation per step).
-    gains: Vec<NeighborGain>,
+    /// Neighbour gains of each formation (index = the directive's `formation`), each
+    /// sorted by neighbour id (binary search, no allocation per step), and that
+    /// formation's scale-term and vertical-term gains (`opts.k_d`/`k_v` for the first).
+    sets: Vec<Vec<NeighborGain>>,
+    scalars: Vec<(f64, f64)>,
     opts: LawOptions,
     avoidance: AvoidOptions,
     /// This agent's id and the swarm size: any other id below it is a vehicle the sensor
@@ -60,19 +73,46 @@ pub struct Command {
 impl Controller {
     /// A controller without collision avoidance that knows only its graph neighbours.
     pub fn new(row: &AgentGains, opts: LawOptions) -> Controller {
-        let mut gains = row.neighbors.clone();
-        gains.sort_by_key(|g| g.id);
-        let swarm_size = gains.iter().map(|g| g.id + 1).max().unwrap_or(0).max(row.id + 1);
+        Controller::with_formations(&[(row, opts.k_d, opts.k_v)], opts)
+    }
+
+    /// A controller for several formations: `rows[k]` is this agent's gains row for
+    /// formation k (k = 0 the mission's first) with that formation's `k_d` and `k_v`.
+    pub fn with_formations(rows: &[(&AgentGains, f64, f64)], opts: LawOptions) -> Controller {
+        let scalars = rows.iter().map(|(_, kd, kv)| (*kd, *kv)).collect();
+        let rows: Vec<&AgentGains> = rows.iter().map(|(r, _, _)| *r).collect();
+        let sets: Vec<Vec<NeighborGain>> = rows
+            .iter()
+            .map(|r| {
+                let mut g = r.neighbors.clone();
+                g.sort_by_key(|g| g.id);
+                g
+            })
+            .collect();
+        let me = rows.first().map_or(0, |r| r.id);
+        let swarm_size = sets
+            .iter()
+            .flatten()
+            .map(|g| g.id + 1)
+            .max()
+            .unwrap_or(0)
+            .max(me + 1);
         Controller {
-            gains,
+            sets,
+            scalars,
             opts,
             avoidance: AvoidOptions {
                 enabled: false,
                 ..AvoidOptions::paper()
             },
-            me: row.id,
+            me,
             swarm_size,
         }
+    }
+
+    /// How many formations this agent has gains for.
+    pub fn formations(&self) -> usize {
+        self.sets.len()
     }
 
     /// Turn collision avoidance on (or off) with these options.
@@ -91,8 +131,9 @@ impl Controller {
         &self.avoidance
     }
 
+    /// A neighbour in the first formation's graph.
     pub fn is_neighbor(&self, id: u32) -> bool {
-        self.gain(id).is_some()
+        self.gain(0, id).is_some()
     }
 
     /// Whether the sensor may report vehicle `id`: another vehicle of this swarm.
@@ -101,14 +142,12 @@ impl Controller {
     }
 
     pub fn neighbor_count(&self) -> usize {
-        self.gains.len()
+        self.sets.first().map_or(0, Vec::len)
     }
 
-    fn gain(&self, id: u32) -> Option<&NeighborGain> {
-        self.gains
-            .binary_search_by_key(&id, |g| g.id)
-            .ok()
-            .map(|i| &self.gains[i])
+    fn gain(&self, set: usize, id: u32) -> Option<&NeighborGain> {
+        let gains = self.sets.get(set)?;
+        gains.binary_search_by_key(&id, |g| g.id).ok().map(|i| &gains[i])
     }
 
     /// One step of the law, then avoidance. Neighbours not in `measurements` (out of
@@ -116,11 +155,20 @@ impl Controller {
     /// are not graph neighbours take part in avoidance only. Ids that are not vehicles of
     /// the swarm are rejected earlier by [`crate::intake`].
     pub fn step(&self, measurements: &[Measurement]) -> Command {
+        self.step_directed(measurements, &Directive::default())
+    }
+
+    /// [`Controller::step`] under the operator's directive (which the intake checked names
+    /// a formation this agent has gains for).
+    pub fn step_directed(&self, measurements: &[Measurement], directive: &Directive) -> Command {
         let o = &self.opts;
+        let set = directive.formation as usize;
+        let s = directive.scale;
+        let (k_d, k_v) = self.scalars.get(set).copied().unwrap_or((o.k_d, o.k_v));
         let mut u = [0.0f64; 3];
         let mut used = 0;
         for m in measurements {
-            let Some(g) = self.gain(m.id) else { continue };
+            let Some(g) = self.gain(set, m.id) else { continue };
             let [x, y, z] = m.rel;
             // Linear term A_ij q_j.
             u[0] += g.a * x - g.b * y;
@@ -128,14 +176,22 @@ impl Controller {
             u[2] += g.c * z;
             // Scale term: pull together when too far, push apart when too close.
             let d = (x * x + y * y + z * z).sqrt();
-            let f = o.k_d * (d - g.distance).atan();
+            let f = k_d * (d - s * g.distance).atan();
             u[0] += f * x;
             u[1] += f * y;
             u[2] += f * z;
             if o.vertical_term {
-                u[2] += o.k_v * (z - g.dz).atan();
+                u[2] += k_v * (z - s * g.dz).atan();
             }
             used += 1;
+        }
+        for (uk, vk) in u.iter_mut().zip(directive.velocity) {
+            *uk += vk;
+        }
+        if let Some(goal) = &directive.goal {
+            for (uk, gk) in u.iter_mut().zip(goal) {
+                *uk += o.goal_gain * gk;
+            }
         }
         let (law, saturated) = saturate(u, o.max_speed);
         let a = avoid(law, measurements, &self.avoidance);
@@ -195,6 +251,7 @@ mod tests {
             k_v: 0.3,
             vertical_term: vertical,
             max_speed: 100.0,
+            goal_gain: 0.5,
         }
     }
 
@@ -253,6 +310,45 @@ mod tests {
         for k in 0..3 {
             assert!((ur[k] - want[k]).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn a_directive_picks_the_formation_scales_the_distances_and_adds_the_goal() {
+        let other = AgentGains {
+            id: 0,
+            neighbors: vec![NeighborGain {
+                id: 1,
+                a: 0.0,
+                b: 0.0,
+                c: 0.0,
+                distance: 3.0,
+                dz: 0.0,
+            }],
+        };
+        let c = Controller::with_formations(&[(&row(), 0.2, 0.3), (&other, 0.2, 0.3)], opts(false));
+        assert_eq!(c.formations(), 2);
+        let q = [2.0, 0.0, 0.0];
+        let m = [Measurement { id: 1, rel: q }];
+        // Formation 1, scale 0.5: only the scale term, toward a desired 1.5 m.
+        let d = Directive {
+            formation: 1,
+            scale: 0.5,
+            goal: None,
+            velocity: [0.0; 3],
+        };
+        let u = c.step_directed(&m, &d).vel;
+        let want = 0.2 * (2.0f64 - 1.5).atan() * 2.0;
+        assert!((u[0] - want).abs() < 1e-12 && u[1] == 0.0 && u[2] == 0.0, "{u:?}");
+        // The same measurement under the default directive is formation 0's law.
+        assert_eq!(c.step_directed(&m, &Directive::default()), c.step(&m));
+        // A goal adds gain x offset + the goal's velocity.
+        let g = Directive {
+            goal: Some([0.0, 1.0, 0.0]),
+            velocity: [0.0, 0.0, 0.25],
+            ..d
+        };
+        let ug = c.step_directed(&m, &g).vel;
+        assert!((ug[0] - want).abs() < 1e-12 && (ug[1] - 0.5).abs() < 1e-12 && (ug[2] - 0.25).abs() < 1e-12);
     }
 
     #[test]

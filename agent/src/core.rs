@@ -61,10 +61,18 @@ impl AgentCore {
             k_v: g.k_v,
             vertical_term: config.vertical_term,
             max_speed: config.max_speed,
+            goal_gain: config.goal_gain,
         };
+        // This agent's row of every formation of the mission (reshapes after the first).
+        let mut rows = vec![(&row, g.k_d, g.k_v)];
+        rows.extend(
+            g.reshapes
+                .iter()
+                .filter_map(|r| r.agents.first().map(|a| (a, r.k_d, r.k_v))),
+        );
         Ok(AgentCore {
             id: config.id,
-            controller: Controller::new(&row, law)
+            controller: Controller::with_formations(&rows, law)
                 .with_avoidance(avoid_options(config))
                 .with_swarm_size(swarm_size),
             intake: Intake::new(config.id),
@@ -101,7 +109,7 @@ impl AgentCore {
             Accepted::New(s) => s,
             Accepted::Repeat => return Ok(Reply::Repeat),
         };
-        let mut cmd = self.controller.step(&s.neighbors);
+        let mut cmd = self.controller.step_directed(&s.neighbors, &s.directive);
         // `escape = "climb"` needs how long avoidance has held this agent, which only the
         // watch below knows; the law and avoidance themselves stay memoryless.
         (cmd.vel, cmd.flags) = climb_out(
@@ -163,6 +171,7 @@ mod tests {
             dz: 0.0,
         };
         GainsFile {
+            reshapes: Vec::new(),
             version: skein_config::gains::GAINS_FORMAT_VERSION,
             normalisation: "trace".into(),
             formation: "pair".into(),
@@ -187,6 +196,7 @@ mod tests {
     fn answers_a_measurement_with_the_law_and_repeats_on_a_resend() {
         let mut a = AgentCore::new(&AgentConfig::new(0, "g.json"), gains(), Path::new("g.json")).unwrap();
         let m = encode(&Sensing {
+            directive: Default::default(),
             agent: 0,
             seq: 4,
             stamp_ns: 80_000_000,

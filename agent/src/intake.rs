@@ -97,6 +97,17 @@ impl Intake {
                 reason: format!("{} is not a vehicle of this swarm (not in the gains file)", m.id),
             });
         }
+        if s.directive.formation as usize >= controller.formations() {
+            self.counters.dropped_invalid += 1;
+            return Err(Dropped {
+                kind: "invalid",
+                reason: format!(
+                    "directive names formation {} but this agent has gains for {}",
+                    s.directive.formation,
+                    controller.formations()
+                ),
+            });
+        }
         let resync = self
             .last_accept
             .is_none_or(|t| now.duration_since(t) > RESYNC_AFTER);
@@ -147,12 +158,14 @@ mod tests {
                 k_v: 0.1,
                 vertical_term: true,
                 max_speed: 1.0,
+                goal_gain: 0.6,
             },
         )
     }
 
     fn msg(agent: u32, seq: u64, ids: &[u32]) -> Vec<u8> {
         encode(&Sensing {
+            directive: Default::default(),
             agent,
             seq,
             stamp_ns: 0,
@@ -167,13 +180,30 @@ mod tests {
     }
 
     #[test]
+    fn a_directive_for_a_formation_without_gains_is_dropped() {
+        let c = controller();
+        let mut intake = Intake::new(1);
+        let mut s = skein_protocol::decode::<Sensing>(&msg(1, 5, &[0])).unwrap();
+        s.directive.formation = 1;
+        let e = intake.accept(&encode(&s), Instant::now(), &c).unwrap_err();
+        assert_eq!(e.kind, "invalid");
+        assert!(e.reason.contains("formation 1"), "{}", e.reason);
+        assert_eq!(intake.counters.dropped_invalid, 1);
+        s.directive.formation = 0;
+        assert!(intake.accept(&encode(&s), Instant::now(), &c).is_ok());
+    }
+
+    #[test]
     fn drops_and_counts_each_class() {
         let c = controller();
         let mut intake = Intake::new(1);
         let t0 = Instant::now();
         assert!(intake.accept(&msg(1, 5, &[0, 2]), t0, &c).is_ok());
         assert_eq!(
-            intake.accept(&[0x02, 0xff], t0, &c).unwrap_err().kind,
+            intake
+                .accept(&[skein_protocol::PROTOCOL_VERSION as u8, 0xff], t0, &c)
+                .unwrap_err()
+                .kind,
             "malformed"
         );
         assert_eq!(

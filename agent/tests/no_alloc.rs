@@ -52,6 +52,7 @@ fn control_step_does_not_allocate() {
         k_v: 0.2,
         vertical_term: true,
         max_speed: 0.5,
+        goal_gain: 0.6,
     };
     let scenes: Vec<Vec<Measurement>> = vec![
         vec![Measurement {

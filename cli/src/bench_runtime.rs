@@ -613,6 +613,7 @@ fn compute_per_step(budget: usize) -> Vec<Value> {
             k_v: 0.2,
             vertical_term: true,
             max_speed: 0.5,
+            goal_gain: 0.6,
         };
         let controller = Controller::new(&row, law)
             .with_avoidance(AvoidOptions {
@@ -641,6 +642,7 @@ fn compute_per_step(budget: usize) -> Vec<Value> {
         let mut payloads = Vec::with_capacity(iters);
         for seq in 1..=iters as u64 {
             payloads.push(skein_protocol::encode(&Sensing {
+                directive: Default::default(),
                 agent: 0,
                 seq,
                 stamp_ns: seq * 10_000_000,

@@ -41,6 +41,9 @@ enum Command {
     /// Reproduce the paper's robustness claims (noise, dynamics, saturation, scaling and
     /// rotation of u, tilted frames): one lock-step mission per setting, and a table.
     Robustness(skein_studies::robustness::RobustnessArgs),
+    /// Compare the ways of steering a formation (leaders, velocity feed-forward) on one
+    /// scenario with `[[maneuvers]]`: tracking error, path distance, settling (table + JSON).
+    Maneuvers(skein_studies::maneuvers::ManeuversArgs),
     /// Measure lock-step speed (steps/s, real-time factor) per vehicle model and swarm size.
     BenchSim(skein_studies::bench_sim::BenchArgs),
     /// Runtime speed and footprint against Zenoh itself: round trips, RSS/threads, compute
@@ -92,6 +95,7 @@ fn main() -> ExitCode {
         Command::Demo { out } => run::demo(out),
         Command::Robustness(a) => skein_studies::robustness::main(a),
         Command::BenchSim(a) => skein_studies::bench_sim::main(a),
+        Command::Maneuvers(a) => skein_studies::maneuvers::main(a),
         Command::Up(a) => run::up(a),
         Command::Status(a) => ops::status(a),
         Command::Land(a) => ops::act(a, skein_protocol::OperatorAction::Land),

@@ -189,6 +189,7 @@ fn in_process(
         }
     };
     skein_sim::outputs::write(out, &o.summary, None)?;
+    skein_sim::outputs::write_maneuvers(out, o.maneuvers_csv.as_deref())?;
     print_summary(&o.summary, out);
     Ok(expect.exit(&o.summary))
 }

@@ -41,6 +41,10 @@ pub struct AgentConfig {
     pub gridlock_after_s: f64,
     #[serde(default)]
     pub avoidance: AgentAvoidance,
+    /// Maneuvers: a leader adds `goal_gain * (goal - own position)` to its law when its
+    /// measurement carries a goal point (`[steering] gain`, 1/s).
+    #[serde(default = "d_goal_gain")]
+    pub goal_gain: f64,
 }
 
 /// Collision avoidance, applied by the agent to its own measurements.
@@ -82,6 +86,9 @@ impl Default for AgentAvoidance {
     }
 }
 
+fn d_goal_gain() -> f64 {
+    0.6
+}
 fn d_true() -> bool {
     true
 }
@@ -124,6 +131,7 @@ impl AgentConfig {
             stale_after_s: d_stale(),
             gridlock_after_s: d_gridlock(),
             avoidance: AgentAvoidance::default(),
+            goal_gain: d_goal_gain(),
         }
     }
 
@@ -147,6 +155,7 @@ impl AgentConfig {
                 headings: a.headings,
                 escape: a.escape,
             },
+            goal_gain: sc.steering.gain,
         }
     }
 
@@ -180,6 +189,7 @@ impl AgentConfig {
         positive("max_speed", self.max_speed)?;
         positive("stale_after_s", self.stale_after_s)?;
         positive("gridlock_after_s", self.gridlock_after_s)?;
+        positive("goal_gain", self.goal_gain)?;
         let a = &self.avoidance;
         positive("avoidance.radius", a.radius)?;
         positive("avoidance.height", a.height)?;
@@ -254,6 +264,7 @@ mod tests {
         let cases = [
             (r#"{"id": 1, "gains": "g", "max_speed": -1}"#, "max_speed"),
             (r#"{"id": 1, "gains": "g", "stale_after_s": 0}"#, "stale_after_s"),
+            (r#"{"id": 1, "gains": "g", "goal_gain": -0.5}"#, "goal_gain"),
             (
                 r#"{"id": 1, "gains": "g", "avoidance": {"radius": 0.6}}"#,
                 "avoidance.activation",

@@ -298,6 +298,32 @@ impl Formation {
     }
 
     /// Neighbours of agent `i`, ascending.
+    /// The same formation with its points relabelled: agent `i` takes point `perm[i]`, and
+    /// the sensing graph follows its points (an edge between two points stays between
+    /// whichever agents now hold them). `perm` must be a permutation of `0..n`.
+    pub fn permuted(&self, perm: &[usize]) -> Formation {
+        assert_eq!(perm.len(), self.n(), "a permutation of every agent");
+        let mut inv = vec![0usize; perm.len()];
+        for (i, &p) in perm.iter().enumerate() {
+            inv[p] = i;
+        }
+        let mut edges: Vec<(usize, usize)> = self
+            .edges
+            .iter()
+            .map(|&(a, b)| {
+                let (x, y) = (inv[a], inv[b]);
+                (x.min(y), x.max(y))
+            })
+            .collect();
+        edges.sort_unstable();
+        Formation {
+            name: self.name.clone(),
+            points: perm.iter().map(|&p| self.points[p]).collect(),
+            edges,
+            graph: self.graph.clone(),
+        }
+    }
+
     pub fn neighbors(&self, i: usize) -> Vec<usize> {
         let mut v: Vec<usize> = self
             .edges

@@ -35,6 +35,23 @@ pub struct GainsFile {
     /// Vertical-offset term gain (Skein's extension, see the agent docs); 0 disables it.
     pub k_v: f64,
     pub agents: Vec<AgentGains>,
+    /// The other formations of a mission with reshapes (`[[maneuvers]] kind = "reshape"`),
+    /// designed before the flight: `reshapes[k - 1]` is formation k. Each agent keeps its
+    /// own row of each, and switches when the operator's directive names another formation.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reshapes: Vec<ReshapeGains>,
+}
+
+/// One more formation's gains (same normalisation; its own `k_d` and `k_v`, which the
+/// designer ties to that formation's `lambda_min`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReshapeGains {
+    pub formation: String,
+    pub lambda_min: f64,
+    pub k_d: f64,
+    pub k_v: f64,
+    pub agents: Vec<AgentGains>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -75,18 +92,19 @@ impl GainsFile {
     }
 
     /// Keep only agent `id`'s row (plus the shared scalars); `path` names the file in errors.
+    /// Each reshape formation keeps only this agent's row too (`reshapes[k].agents` = `[row]`).
     pub fn into_row(mut self, path: &Path, id: u32) -> Result<(GainsFile, AgentGains), ConfigError> {
-        let pos = self.agents.iter().position(|a| a.id == id).ok_or_else(|| {
-            let ids: Vec<String> = self.agents.iter().map(|a| a.id.to_string()).collect();
-            ConfigError::new(
-                path,
-                Some("agents"),
-                format!("agent id {id} is not in the gains file (ids: {})", ids.join(", ")),
-            )
-        })?;
-        let row = self.agents.swap_remove(pos);
-        self.agents.clear();
+        let row = take_row(&mut self.agents, path, "agents", id)?;
+        for (k, r) in self.reshapes.iter_mut().enumerate() {
+            let own = take_row(&mut r.agents, path, &format!("reshapes[{k}].agents"), id)?;
+            r.agents = vec![own];
+        }
         Ok((self, row))
+    }
+
+    /// The number of formations these gains fly (1 + reshapes).
+    pub fn formations(&self) -> usize {
+        1 + self.reshapes.len()
     }
 
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
@@ -126,62 +144,116 @@ impl GainsFile {
                 ));
             }
         }
-        let ids: BTreeSet<u32> = self.agents.iter().map(|a| a.id).collect();
-        if ids.len() != self.agents.len() {
-            return Err(ConfigError::new(
-                path,
-                Some("agents"),
-                "an agent id is listed twice",
-            ));
-        }
-        for (ai, agent) in self.agents.iter().enumerate() {
-            let mut seen = BTreeSet::new();
-            for (ni, nb) in agent.neighbors.iter().enumerate() {
-                let field = |f: &str| format!("agents[{ai}].neighbors[{ni}].{f}");
-                if nb.id == agent.id {
+        validate_rows(path, "agents", &self.agents)?;
+        for (k, r) in self.reshapes.iter().enumerate() {
+            finite(path, &format!("reshapes[{k}].lambda_min"), r.lambda_min)?;
+            for (name, v) in [("k_d", r.k_d), ("k_v", r.k_v)] {
+                let field = format!("reshapes[{k}].{name}");
+                finite(path, &field, v)?;
+                if v < 0.0 {
                     return Err(ConfigError::new(
                         path,
-                        Some(&field("id")),
-                        "an agent cannot be its own neighbour",
+                        Some(&field),
+                        format!("must be >= 0, got {v}"),
                     ));
                 }
-                if !ids.contains(&nb.id) {
-                    return Err(ConfigError::new(
-                        path,
-                        Some(&field("id")),
-                        format!(
-                            "neighbour {} of agent {} is not an agent in this file",
-                            nb.id, agent.id
-                        ),
-                    ));
-                }
-                if !seen.insert(nb.id) {
-                    return Err(ConfigError::new(
-                        path,
-                        Some(&field("id")),
-                        format!("neighbour {} listed twice", nb.id),
-                    ));
-                }
-                for (f, v) in [
-                    ("a", nb.a),
-                    ("b", nb.b),
-                    ("c", nb.c),
-                    ("distance", nb.distance),
-                    ("dz", nb.dz),
-                ] {
-                    finite_at(path, v, || field(f))?;
-                }
-                if nb.distance <= 0.0 {
-                    return Err(ConfigError::new(
-                        path,
-                        Some(&field("distance")),
-                        "must be positive",
-                    ));
-                }
+            }
+            let field = format!("reshapes[{k}].agents");
+            validate_rows(path, &field, &r.agents)?;
+            let mut a: Vec<u32> = self.agents.iter().map(|a| a.id).collect();
+            let mut b: Vec<u32> = r.agents.iter().map(|a| a.id).collect();
+            a.sort_unstable();
+            b.sort_unstable();
+            if a != b {
+                return Err(ConfigError::new(
+                    path,
+                    Some(&field),
+                    "must list the same agents as `agents`",
+                ));
             }
         }
         Ok(())
     }
+}
+
+/// Agent `id`'s row out of `agents` (the rest dropped); `field` names the list in errors.
+fn take_row(
+    agents: &mut Vec<AgentGains>,
+    path: &Path,
+    field: &str,
+    id: u32,
+) -> Result<AgentGains, ConfigError> {
+    let pos = agents.iter().position(|a| a.id == id).ok_or_else(|| {
+        let ids: Vec<String> = agents.iter().map(|a| a.id.to_string()).collect();
+        ConfigError::new(
+            path,
+            Some(field),
+            format!("agent id {id} is not in the gains file (ids: {})", ids.join(", ")),
+        )
+    })?;
+    let row = agents.swap_remove(pos);
+    agents.clear();
+    Ok(row)
+}
+
+/// Every row of one formation's gains: distinct agents, neighbours that are agents of the
+/// file, listed once, finite gains, positive distances.
+fn validate_rows(path: &Path, prefix: &str, agents: &[AgentGains]) -> Result<(), ConfigError> {
+    let ids: BTreeSet<u32> = agents.iter().map(|a| a.id).collect();
+    if ids.len() != agents.len() {
+        return Err(ConfigError::new(
+            path,
+            Some(prefix),
+            "an agent id is listed twice",
+        ));
+    }
+    for (ai, agent) in agents.iter().enumerate() {
+        let mut seen = BTreeSet::new();
+        for (ni, nb) in agent.neighbors.iter().enumerate() {
+            let field = |f: &str| format!("{prefix}[{ai}].neighbors[{ni}].{f}");
+            if nb.id == agent.id {
+                return Err(ConfigError::new(
+                    path,
+                    Some(&field("id")),
+                    "an agent cannot be its own neighbour",
+                ));
+            }
+            if !ids.contains(&nb.id) {
+                return Err(ConfigError::new(
+                    path,
+                    Some(&field("id")),
+                    format!(
+                        "neighbour {} of agent {} is not an agent in this file",
+                        nb.id, agent.id
+                    ),
+                ));
+            }
+            if !seen.insert(nb.id) {
+                return Err(ConfigError::new(
+                    path,
+                    Some(&field("id")),
+                    format!("neighbour {} listed twice", nb.id),
+                ));
+            }
+            for (f, v) in [
+                ("a", nb.a),
+                ("b", nb.b),
+                ("c", nb.c),
+                ("distance", nb.distance),
+                ("dz", nb.dz),
+            ] {
+                finite_at(path, v, || field(f))?;
+            }
+            if nb.distance <= 0.0 {
+                return Err(ConfigError::new(
+                    path,
+                    Some(&field("distance")),
+                    "must be positive",
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -198,6 +270,7 @@ mod tests {
             dz: 0.0,
         };
         GainsFile {
+            reshapes: Vec::new(),
             version: 1,
             formation: "t".into(),
             normalisation: "trace".into(),

@@ -11,6 +11,7 @@
 //! it without reading a backtrace (see [`ConfigError`]).
 
 pub mod agent_config;
+pub mod assign;
 mod error;
 pub mod formation;
 pub mod gains;
@@ -20,5 +21,5 @@ pub mod scenario;
 pub use agent_config::AgentConfig;
 pub use error::ConfigError;
 pub use formation::{Formation, GraphSpec};
-pub use gains::{AgentGains, GainsFile, NeighborGain};
+pub use gains::{AgentGains, GainsFile, NeighborGain, ReshapeGains};
 pub use scenario::Scenario;

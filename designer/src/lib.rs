@@ -487,6 +487,7 @@ fn gains_file(
         })
         .collect();
     GainsFile {
+        reshapes: Vec::new(),
         version: skein_config::gains::GAINS_FORMAT_VERSION,
         formation: formation.name.clone(),
         normalisation: opts.normalisation.as_str().into(),

@@ -48,6 +48,8 @@ pub struct Outcome {
     pub summary: Summary,
     /// Each agent's counters at the end (as its status key would report them).
     pub agents: Vec<AgentStatus>,
+    /// `maneuvers.csv` of a mission with maneuvers (see `skein_sim::outputs`).
+    pub maneuvers_csv: Option<String>,
 }
 
 /// A fault carried out at mission time.
@@ -234,6 +236,7 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
     let summary = outputs::summary(&world, wall0.elapsed().as_secs_f64(), Default::default());
     Ok(Outcome {
         summary,
+        maneuvers_csv: outputs::maneuvers_csv(&world),
         agents: agents
             .iter()
             .enumerate()

@@ -493,6 +493,7 @@ mod tests {
         };
         st.on_sensing(
             &Sensing {
+                directive: Default::default(),
                 agent: 0,
                 seq: 10,
                 stamp_ns: 0,
@@ -506,6 +507,7 @@ mod tests {
         // Agent 1 also sees 0: still one segment for the pair.
         st.on_sensing(
             &Sensing {
+                directive: Default::default(),
                 agent: 1,
                 seq: 10,
                 stamp_ns: 0,
@@ -516,6 +518,7 @@ mod tests {
         // An old measurement is not drawn.
         st.on_sensing(
             &Sensing {
+                directive: Default::default(),
                 agent: 3,
                 seq: 1,
                 stamp_ns: 0,

@@ -25,7 +25,11 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
             format!(
                 r#"{{"type":"object","title":"Relative positions of an agent's neighbours, in its own frame","properties":{{
 "agent":{{"type":"integer"}},"seq":{{"type":"integer"}},"stamp_ns":{{"type":"integer"}},
-"neighbors":{{"type":"array","items":{{"type":"object","properties":{{"id":{{"type":"integer"}},"rel":{VEC3}}}}}}}}}}}"#
+"neighbors":{{"type":"array","items":{{"type":"object","properties":{{"id":{{"type":"integer"}},"rel":{VEC3}}}}}}},
+"directive":{{"type":"object","description":"the operator's maneuver commands","properties":{{
+"formation":{{"type":"integer"}},"scale":{{"type":"number"}},
+"goal":{{"type":["array","null"],"items":{{"type":"number"}},"description":"leaders only: the goal point, relative, own frame"}},
+"velocity":{VEC3}}}}}}}}}"#
             ),
         ),
         Kind::CmdVel => (
@@ -175,10 +179,34 @@ fn summary() -> String {
             r#"{"type":"string","enum":["ordered","straight","none"]}"#.into(),
         ),
         ("landing_forced", r#"{"type":"integer"}"#.into()),
+        ("maneuvers", maneuver_reports()),
     ];
     let props: Vec<String> = fields.iter().map(|(k, v)| format!(r#""{k}":{v}"#)).collect();
     format!(
         r#"{{"type":"object","title":"End-of-mission summary (summary.json)","properties":{{{}}}}}"#,
+        props.join(",")
+    )
+}
+
+/// `Summary.maneuvers`: one report per `[[maneuvers]]` entry.
+fn maneuver_reports() -> String {
+    let opt = r#"{"type":["number","null"]}"#;
+    let fields = [
+        "started_s",
+        "reference_done_s",
+        "settle_s",
+        "moving_error_p50",
+        "moving_error_p99",
+        "path_p50",
+        "path_p99",
+        "lag_p50",
+        "lag_p99",
+    ];
+    let mut props: Vec<String> =
+        vec![r#""kind":{"type":"string","enum":["translate","rotate","scale","reshape"]}"#.to_owned()];
+    props.extend(fields.iter().map(|f| format!(r#""{f}":{opt}"#)));
+    format!(
+        r#"{{"type":"array","items":{{"type":"object","title":"One maneuver's outcome","properties":{{{}}}}}}}"#,
         props.join(",")
     )
 }
@@ -283,6 +311,12 @@ mod tests {
         check(
             Kind::Sensing,
             &Sensing {
+                directive: skein_protocol::Directive {
+                    formation: 1,
+                    scale: 1.5,
+                    goal: Some([0.0; 3]),
+                    velocity: [0.0; 3],
+                },
                 agent: 0,
                 seq: 1,
                 stamp_ns: 2,
@@ -381,6 +415,11 @@ mod tests {
             success: true,
             landing: "ordered".into(),
             landing_forced: 0,
+            maneuvers: vec![skein_protocol::ManeuverReport {
+                kind: "translate".into(),
+                started_s: Some(1.0),
+                ..Default::default()
+            }],
         }
     }
 }

@@ -124,6 +124,14 @@ impl Validate for Sensing {
                 self.neighbors.len()
             ));
         }
+        let d = &self.directive;
+        if !(d.scale.is_finite() && (0.01..=100.0).contains(&d.scale)) {
+            return Err(format!("directive scale {} is not in [0.01, 100]", d.scale));
+        }
+        if let Some(g) = &d.goal {
+            check_vec("goal", g)?;
+        }
+        check_vec("directive velocity", &d.velocity)?;
         for m in &self.neighbors {
             if m.id == self.agent {
                 return Err(format!("agent {} listed as its own neighbour", m.id));
@@ -270,6 +278,7 @@ mod tests {
 
     fn sensing() -> Sensing {
         Sensing {
+            directive: Default::default(),
             agent: 2,
             seq: 10,
             stamp_ns: 5,
@@ -295,6 +304,7 @@ mod tests {
     #[test]
     fn duplicate_neighbours_are_invalid_in_any_order() {
         let with_ids = |ids: &[u32]| Sensing {
+            directive: Default::default(),
             neighbors: ids.iter().map(|&id| Measurement { id, rel: [1.0; 3] }).collect(),
             ..sensing()
         };

@@ -20,6 +20,39 @@ pub struct Sensing {
     pub seq: u64,
     pub stamp_ns: u64,
     pub neighbors: Vec<Measurement>,
+    /// What the operator commands, as delivered with this measurement (maneuvers).
+    pub directive: Directive,
+}
+
+/// The operator's maneuver commands as one agent receives them, with its measurement
+/// (docs/MANEUVERS.md). `formation` and `scale` are the same for every agent: what the
+/// operator broadcasts. `goal` is a measurement, and only leaders get one: where this
+/// agent's point of the commanded formation is, relative to the agent in its own frame,
+/// measured the way a neighbour is. Nothing here comes from another agent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Directive {
+    /// Which of the pre-designed formations to hold (0: the scenario's own; its gains row
+    /// for each was distributed before the flight).
+    pub formation: u32,
+    /// Factor on every desired distance and vertical offset (1: as designed).
+    pub scale: f64,
+    /// Leaders only: the goal point's position relative to this agent, in its frame.
+    pub goal: Option<[f64; 3]>,
+    /// The commanded velocity (m/s) in this agent's frame, added to its command: a
+    /// leader's is its goal point's; a follower's, with `[steering] feedforward = "all"`,
+    /// the commanded formation's translation. Zero otherwise.
+    pub velocity: [f64; 3],
+}
+
+impl Default for Directive {
+    fn default() -> Self {
+        Directive {
+            formation: 0,
+            scale: 1.0,
+            goal: None,
+            velocity: [0.0; 3],
+        }
+    }
 }
 
 /// Flags a command carries (bit set).
@@ -221,6 +254,32 @@ pub struct Summary {
     /// nothing else could move.
     #[serde(default)]
     pub landing_forced: u64,
+    /// `[[maneuvers]]`: what each did, in order (empty without maneuvers).
+    #[serde(default)]
+    pub maneuvers: Vec<ManeuverReport>,
+}
+
+/// One maneuver's outcome, judged from ground truth against the commanded formation.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ManeuverReport {
+    /// "translate", "rotate", "scale" or "reshape".
+    pub kind: String,
+    /// Mission time it started (s); `None`: it never did.
+    pub started_s: Option<f64>,
+    /// When the commanded formation stopped moving.
+    pub reference_done_s: Option<f64>,
+    /// From the start until the formation error was below the threshold with the
+    /// commanded formation at rest (s).
+    pub settle_s: Option<f64>,
+    /// Formation error while the commanded formation moved: median and 99th percentile.
+    pub moving_error_p50: Option<f64>,
+    pub moving_error_p99: Option<f64>,
+    /// Translations: distance from the vehicles' centroid to the commanded path (m).
+    pub path_p50: Option<f64>,
+    pub path_p99: Option<f64>,
+    /// Distance from the vehicles' centroid to the commanded centroid at the same instant.
+    pub lag_p50: Option<f64>,
+    pub lag_p99: Option<f64>,
 }
 
 impl Summary {

@@ -17,6 +17,7 @@ pub mod measure;
 pub mod nearby;
 pub mod node;
 pub mod service;
+pub mod steering;
 pub mod tracker;
 
 /// The scenario a world or sensing-service process runs: the file, with the command line's

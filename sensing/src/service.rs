@@ -8,8 +8,10 @@ use rand_chacha::ChaCha8Rng;
 use skein_config::Scenario;
 use skein_protocol::{MocapFrame, Sensing, SensingStatus, SensingTick};
 
+use crate::frames::frame_rotation;
 use crate::measure::{MeasureOpts, RateGate};
 use crate::nearby::NearbyRange;
+use crate::steering::{into_frame, Steering};
 use crate::tracker::Tracker;
 
 pub struct SensingService {
@@ -24,6 +26,8 @@ pub struct SensingService {
     gate: RateGate,
     /// Lock-step: the last step answered.
     last_step: Option<u64>,
+    /// The operator's maneuvers (`[[maneuvers]]`): what goes out with each measurement.
+    steering: Steering,
 }
 
 /// What a lock-step tick asks of the service.
@@ -44,16 +48,19 @@ impl SensingService {
         rng.set_stream(3);
         SensingService {
             tracker: Tracker::new(n, &sc.mocap, &sc.sensing),
-            neighbors: (0..n)
-                .map(|i| sc.formation.neighbors(i).into_iter().map(|j| j as u32).collect())
-                .collect(),
+            neighbors: (0..n).map(|i| sc.sensing_neighbors(i)).collect(),
             // The service adds no noise of its own (config refuses sensing.noise_std here).
             opts: MeasureOpts::from_config(&sc.sensing),
             nearby: NearbyRange::for_avoidance(&sc.avoidance),
             rng,
             gate: RateGate::new(sc.sensing.rate_hz),
             last_step: None,
+            steering: Steering::new(sc),
         }
+    }
+
+    pub fn steering(&self) -> &Steering {
+        &self.steering
     }
 
     pub fn n(&self) -> usize {
@@ -76,7 +83,7 @@ impl SensingService {
 
     /// Real time: every agent's measurement now.
     pub fn measure(&mut self, now_s: f64, seq: u64, stamp_ns: u64) -> Vec<Sensing> {
-        self.tracker.measure(
+        let mut out = self.tracker.measure(
             now_s,
             seq,
             stamp_ns,
@@ -84,7 +91,26 @@ impl SensingService {
             &self.opts,
             self.nearby,
             &mut self.rng,
-        )
+        );
+        if self.steering.has_plan() {
+            // The reference advances only on frames where every body is tracked: its
+            // triggers judge the whole formation.
+            let poses: Option<Vec<[f64; 3]>> = (0..self.n() as u32)
+                .map(|i| self.tracker.pose(i, now_s).map(|p| p.pos))
+                .collect();
+            if let Some(p) = poses {
+                self.steering.update(now_s, &p);
+            }
+            for s in &mut out {
+                if let Some(me) = self.tracker.pose(s.agent, now_s) {
+                    let frame = frame_rotation(&me.att, self.opts.frame);
+                    s.directive = self
+                        .steering
+                        .directive(s.agent as usize, me.pos, into_frame(&frame));
+                }
+            }
+        }
+        out
     }
 
     /// Lock-step: how to treat a tick for `step`.

@@ -204,6 +204,7 @@ impl Tracker {
                 );
             }
             out.push(Sensing {
+                directive: Default::default(),
                 agent: i as u32,
                 seq,
                 stamp_ns,

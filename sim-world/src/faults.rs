@@ -197,6 +197,7 @@ mod tests {
     fn sensing(step: u64) -> Vec<Sensing> {
         (0..4)
             .map(|i| Sensing {
+                directive: Default::default(),
                 agent: i,
                 seq: step,
                 stamp_ns: step,

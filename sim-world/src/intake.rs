@@ -100,7 +100,7 @@ mod tests {
         };
         let k1 = keys.cmd_vel(1);
         assert_eq!(check_command(&keys, &k1, &encode(&good), 3, &c), Ok(good));
-        assert!(check_command(&keys, &k1, &[0x02, 0xff], 3, &c).is_err());
+        assert!(check_command(&keys, &k1, &[skein_protocol::PROTOCOL_VERSION as u8, 0xff], 3, &c).is_err());
         let mut v = encode(&good);
         v[0] = 7;
         assert!(check_command(&keys, &k1, &v, 3, &c).is_err());

@@ -56,3 +56,38 @@ pub fn write(dir: &Path, summary: &Summary, timing: Option<&TimingReport>) -> an
     let text = serde_json::to_string_pretty(summary).expect("summary serialises");
     std::fs::write(&p, text + "\n").with_context(|| format!("writing {}", p.display()))
 }
+
+/// `maneuvers.csv`: one row per formation-phase step of a mission with `[[maneuvers]]`: the
+/// commanded formation (centroid, yaw, scale, formation index, the maneuver running) next
+/// to the vehicles' centroid and the formation error. `None` without maneuvers.
+pub fn maneuvers_csv(world: &World) -> Option<String> {
+    if !world.steering().has_plan() {
+        return None;
+    }
+    let mut out =
+        String::from("t_s,maneuver,formation,scale,ref_x,ref_y,ref_z,ref_yaw_deg,x,y,z,formation_error\n");
+    for s in world.steering_trace() {
+        let m = s.maneuver.map_or(String::new(), |m| m.to_string());
+        let (r, yaw) = match s.reference {
+            Some(p) => (
+                format!("{:.5},{:.5},{:.5}", p.centroid[0], p.centroid[1], p.centroid[2]),
+                format!("{:.3}", p.yaw.to_degrees()),
+            ),
+            None => (",,".to_owned(), String::new()),
+        };
+        out.push_str(&format!(
+            "{:.3},{m},{},{:.5},{r},{yaw},{:.5},{:.5},{:.5},{:.6}\n",
+            s.t_s, s.formation, s.scale, s.centroid[0], s.centroid[1], s.centroid[2], s.error
+        ));
+    }
+    Some(out)
+}
+
+/// Write [`maneuvers_csv`] into `dir` (nothing without maneuvers).
+pub fn write_maneuvers(dir: &Path, csv: Option<&str>) -> anyhow::Result<()> {
+    if let Some(text) = csv {
+        let p = dir.join("maneuvers.csv");
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}

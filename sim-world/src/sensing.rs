@@ -12,6 +12,7 @@ use skein_protocol::{Sensing, SensingStatus};
 use skein_sensing::frames::frame_rotation;
 use skein_sensing::measure::{measure_neighbors, MeasureOpts, Pose, RateGate};
 use skein_sensing::nearby::{add_nearby, NearbyRange};
+use skein_sensing::steering::{into_frame, Steering};
 
 use crate::vehicle::Vehicle;
 
@@ -86,7 +87,14 @@ impl DirectSensing {
     /// The measurements to deliver at `step` (time `t_s`): taken now if the rate says so,
     /// delivered now or after the latency. Each carries `seq = step` (the world waits for
     /// the answers to this step) and the time it was taken as its stamp.
-    pub fn step<R: Rng>(&mut self, step: u64, t_s: f64, vehicles: &[Vehicle], rng: &mut R) -> Vec<Sensing> {
+    pub fn step<R: Rng>(
+        &mut self,
+        step: u64,
+        t_s: f64,
+        vehicles: &[Vehicle],
+        steering: &Steering,
+        rng: &mut R,
+    ) -> Vec<Sensing> {
         if self.gate.due(t_s) {
             let stamp_ns = (t_s * 1e9).round() as u64;
             let poses: Vec<Pose> = vehicles
@@ -124,7 +132,13 @@ impl DirectSensing {
                         rng,
                     );
                 }
+                let directive = if steering.has_plan() {
+                    steering.directive(i, poses[i].pos, into_frame(&frame))
+                } else {
+                    Default::default()
+                };
                 taken.push(Sensing {
+                    directive,
                     agent: v.id,
                     seq: 0,
                     stamp_ns,
@@ -154,6 +168,15 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use skein_config::scenario::{SensingFrame, VehicleModel, Yaw};
+
+    fn no_plan() -> Steering {
+        let cfg = skein_config::scenario::Steering {
+            leaders: vec![0],
+            gain: 0.6,
+            feedforward: skein_config::scenario::Feedforward::All,
+        };
+        Steering::from_parts(Vec::new(), vec![vec![[0.0; 3]; 2]], &cfg, 0.01)
+    }
 
     fn cfg() -> SensingCfg {
         SensingCfg {
@@ -185,7 +208,7 @@ mod tests {
         let v = vehicles();
         let mut m = DirectSensing::new(vec![vec![1], vec![0], vec![]], &cfg(), 0.02);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let s = m.step(3, 0.06, &v, &mut rng);
+        let s = m.step(3, 0.06, &v, &no_plan(), &mut rng);
         // Agent 0 faces +y; its neighbour is 1 m along world +x, i.e. on its right (-y).
         let q = s[0].neighbors[0].rel;
         assert!((q[0] - 0.0).abs() < 1e-12 && (q[1] + 1.0).abs() < 1e-12 && (q[2] - 0.5).abs() < 1e-12);
@@ -203,7 +226,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let mut delivered = Vec::new();
         for k in 0..20u64 {
-            let out = m.step(k, k as f64 * 0.02, &v, &mut rng);
+            let out = m.step(k, k as f64 * 0.02, &v, &no_plan(), &mut rng);
             if !out.is_empty() {
                 delivered.push(k);
                 // Agent 2 is 8 m from agent 0: out of range both ways.

@@ -9,8 +9,8 @@ use rand_chacha::ChaCha8Rng;
 use skein_config::scenario::{Landing, SensingSource, Start, VehicleModel, Yaw};
 use skein_config::Scenario;
 use skein_protocol::{
-    cmd_flags, vehicle_flags, CmdVel, MocapFrame, OperatorAction, Phase, Sensing, SensingStatus, Summary,
-    VehicleState, WorldState,
+    cmd_flags, vehicle_flags, CmdVel, ManeuverReport, MocapFrame, OperatorAction, Phase, Sensing,
+    SensingStatus, Summary, VehicleState, WorldState,
 };
 
 use crate::disturbance::{downwash, perturb_command, WindField};
@@ -23,6 +23,7 @@ use crate::mocap::FakeVicon;
 use crate::nearby::NearbyRange;
 use crate::sensing::DirectSensing;
 use crate::vehicle::{Env, Vehicle};
+use skein_sensing::steering::{Sample as SteeringSample, Steering};
 
 /// The latest command a vehicle received, with the mission time it arrived.
 #[derive(Debug, Clone, Copy)]
@@ -59,6 +60,11 @@ pub struct World {
     command_tilts: Vec<nalgebra::Rotation3<f64>>,
     /// `mission.landing = "ordered"`: the landing order, once landing began.
     landing: Option<LandingPlan>,
+    /// The operator's maneuvers, judged from ground truth: the commanded formation the
+    /// error is measured against (and, with direct sensing, what the agents are told).
+    steering: Steering,
+    /// One sample per step while a maneuver plan runs (`maneuvers.csv`).
+    steering_trace: Vec<SteeringSample>,
 }
 
 /// Why start positions could not be drawn.
@@ -96,16 +102,7 @@ impl World {
         for (f, v) in firmware.iter_mut().zip(&vehicles) {
             f.take_off(v.pos, scenario.mission.takeoff_height);
         }
-        let neighbors: Vec<Vec<u32>> = (0..n)
-            .map(|i| {
-                scenario
-                    .formation
-                    .neighbors(i)
-                    .into_iter()
-                    .map(|j| j as u32)
-                    .collect()
-            })
-            .collect();
+        let neighbors: Vec<Vec<u32>> = (0..n).map(|i| scenario.sensing_neighbors(i)).collect();
         let dt = 1.0 / scenario.clock.rate_hz;
         let (direct, vicon) = match scenario.sensing.source {
             SensingSource::Direct => {
@@ -129,6 +126,7 @@ impl World {
         let pos: Vec<[f64; 3]> = vehicles.iter().map(|v| v.pos).collect();
         separation.update(&pos);
         let last_error = formation_error(&pos, &scenario.formation.points);
+        let steering = Steering::new(&scenario);
         let gridlock = GridlockWatch::new(scenario.avoidance.gridlock_after_s);
         let command_tilts = frame_tilts(n, scenario.disturbance.command_tilt_deg, scenario.seed ^ 0x7117);
         let substeps = (scenario.vehicle.substep_hz / scenario.clock.rate_hz - 1e-9)
@@ -160,6 +158,8 @@ impl World {
             sensing_status: None,
             command_tilts,
             landing: None,
+            steering,
+            steering_trace: Vec::new(),
         })
     }
 
@@ -183,6 +183,14 @@ impl World {
     }
     pub fn formation_error(&self) -> f64 {
         self.last_error
+    }
+    /// The maneuvers' reference as the world judges it.
+    pub fn steering(&self) -> &Steering {
+        &self.steering
+    }
+    /// One sample per formation-phase step of a mission with maneuvers.
+    pub fn steering_trace(&self) -> &[SteeringSample] {
+        &self.steering_trace
     }
     pub fn positions(&self) -> Vec<[f64; 3]> {
         self.vehicles.iter().map(|v| v.pos).collect()
@@ -209,7 +217,7 @@ impl World {
     pub fn sense(&mut self) -> Vec<Sensing> {
         let (step, t) = (self.step, self.t_s());
         match &mut self.direct {
-            Some(d) => d.step(step, t, &self.vehicles, &mut self.rng),
+            Some(d) => d.step(step, t, &self.vehicles, &self.steering, &mut self.rng),
             None => Vec::new(),
         }
     }
@@ -426,7 +434,8 @@ impl World {
                 if elapsed >= self.scenario.duration_s - 1e-9 {
                     self.begin_landing("duration");
                 } else if let (Some(hold), Some(since)) = (mission.hold_converged_s, self.below_since_s) {
-                    if t + self.dt - since >= hold {
+                    // With maneuvers, only once the last one has run.
+                    if t + self.dt - since >= hold && self.steering.finished() {
                         self.begin_landing("converged");
                     }
                 }
@@ -446,7 +455,15 @@ impl World {
         let pos = self.positions();
         self.separation.update(&pos);
         if self.final_positions.is_none() {
-            self.last_error = formation_error(&pos, &self.scenario.formation.points);
+            self.last_error = if self.steering.has_plan() {
+                let sample = self.steering.update(self.t_s(), &pos);
+                if self.phase == Phase::Formation {
+                    self.steering_trace.push(sample);
+                }
+                sample.error
+            } else {
+                formation_error(&pos, &self.scenario.formation.points)
+            };
             if self.phase == Phase::Formation {
                 let converged = self.last_error < self.scenario.converged_threshold;
                 // The flags `state()` would report, without building the whole state
@@ -506,7 +523,7 @@ impl World {
 
     pub fn summary(&self, wall_time_s: f64) -> Summary {
         let final_positions = self.final_positions.clone().unwrap_or_else(|| self.positions());
-        let err = formation_error(&final_positions, &self.scenario.formation.points);
+        let err = formation_error(&final_positions, self.steering.target());
         let model = match self.scenario.vehicle.model {
             VehicleModel::Kinematic => "kinematic",
             VehicleModel::FirstOrder => "first-order",
@@ -516,7 +533,8 @@ impl World {
             scenario: self.scenario.path.display().to_string(),
             formation: self.scenario.formation.name.clone(),
             clock: format!("{:?}", self.scenario.clock.mode).to_lowercase(),
-            converged: err < self.scenario.converged_threshold,
+            // With maneuvers: converged to the last commanded formation, all of them run.
+            converged: err < self.scenario.converged_threshold && self.steering.finished(),
             formation_error: err,
             converged_threshold: self.scenario.converged_threshold,
             time_to_converge_s: self.below_since_s.map(|s| s - self.formation_start_s),
@@ -551,8 +569,33 @@ impl World {
             }
             .into(),
             landing_forced: self.landing.as_ref().map_or(0, |p| p.forced),
+            maneuvers: self.steering.log().iter().map(report).collect(),
         }
         .judged()
+    }
+}
+
+/// A maneuver's log as the summary reports it.
+fn report(l: &skein_sensing::steering::ManeuverLog) -> ManeuverReport {
+    let pct = |v: &[f64], p: f64| -> Option<f64> {
+        if v.is_empty() {
+            return None;
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        Some(s[((s.len() - 1) as f64 * p).round() as usize])
+    };
+    ManeuverReport {
+        kind: l.kind.to_owned(),
+        started_s: l.started_s,
+        reference_done_s: l.reference_done_s,
+        settle_s: l.started_s.zip(l.settled_s).map(|(a, b)| b - a),
+        moving_error_p50: pct(&l.moving_error, 0.5),
+        moving_error_p99: pct(&l.moving_error, 0.99),
+        path_p50: pct(&l.path_distance, 0.5),
+        path_p99: pct(&l.path_distance, 0.99),
+        lag_p50: pct(&l.lag, 0.5),
+        lag_p99: pct(&l.lag, 0.99),
     }
 }
 

@@ -89,8 +89,63 @@ pub fn design_to(
 }
 
 /// The gains to fly: `gains`, else the scenario's `gains`, else designed now into
-/// `out/gains.json`.
+/// `out/gains.json`. A scenario that reshapes (`[[maneuvers]] kind = "reshape"`) also needs
+/// the gains of every formation it reshapes to: they are designed now and written with the
+/// first formation's into `out/gains.json`, unless the file already has them.
 pub fn resolve_gains(
+    scenario: &Scenario,
+    gains: Option<PathBuf>,
+    out: &Path,
+    progress: bool,
+) -> anyhow::Result<PathBuf> {
+    let base = resolve_base_gains(scenario, gains, out, progress)?;
+    let extra = scenario.formations.len().saturating_sub(1);
+    if extra == 0 {
+        return Ok(base);
+    }
+    let mut file = skein_config::GainsFile::load(&base).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if file.reshapes.len() == extra {
+        return Ok(base);
+    }
+    if !file.reshapes.is_empty() {
+        anyhow::bail!(
+            "{}: has gains for {} reshape formations but the scenario's maneuvers reshape to {extra}",
+            base.display(),
+            file.reshapes.len()
+        );
+    }
+    for f in scenario.formations.iter().skip(1) {
+        let spinner =
+            skein_deploy::progress::Spinner::new(format!("designing gains for reshape `{}` (SDP)", f.name));
+        let d = design(f, &DesignOptions::default());
+        spinner.finish();
+        let d = d.with_context(|| format!("designing gains for the reshape to `{}`", f.name))?;
+        if d.gains.normalisation != file.normalisation {
+            anyhow::bail!(
+                "{}: its normalisation `{}` differs from the designer's default `{}`, which the reshape gains use",
+                base.display(),
+                file.normalisation,
+                d.gains.normalisation
+            );
+        }
+        if progress {
+            println!("  reshape `{}`: lambda_min {:.4}", f.name, d.gains.lambda_min);
+        }
+        file.reshapes.push(skein_config::ReshapeGains {
+            formation: f.name.clone(),
+            lambda_min: d.gains.lambda_min,
+            k_d: d.gains.k_d,
+            k_v: d.gains.k_v,
+            agents: d.gains.agents,
+        });
+    }
+    let p = out.join("gains.json");
+    file.write(&p)
+        .with_context(|| format!("writing {}", p.display()))?;
+    Ok(p)
+}
+
+fn resolve_base_gains(
     scenario: &Scenario,
     gains: Option<PathBuf>,
     out: &Path,

@@ -83,6 +83,7 @@ fn agent_drops_garbage_and_keeps_answering() {
     let put = |bytes: Vec<u8>| router.put(&sensing, bytes).wait().unwrap();
     let valid = |seq: u64| {
         encode(&Sensing {
+            directive: Default::default(),
             agent: 2,
             seq,
             stamp_ns: seq,
@@ -101,6 +102,7 @@ fn agent_drops_garbage_and_keeps_answering() {
     let answered = |seq: u64| cmds.lock().unwrap().iter().any(|c| c.seq == seq && c.flags == 0);
     let nan = |agent: u32, x: f64| {
         encode(&Sensing {
+            directive: Default::default(),
             agent,
             seq: 2,
             stamp_ns: 0,
@@ -124,6 +126,7 @@ fn agent_drops_garbage_and_keeps_answering() {
         (
             "duplicate neighbour",
             encode(&Sensing {
+                directive: Default::default(),
                 agent: 2,
                 seq: 4,
                 stamp_ns: 0,
@@ -136,6 +139,7 @@ fn agent_drops_garbage_and_keeps_answering() {
         (
             "unknown neighbour",
             encode(&Sensing {
+                directive: Default::default(),
                 agent: 2,
                 seq: 3,
                 stamp_ns: 0,
@@ -197,6 +201,7 @@ fn agent_drops_garbage_and_keeps_answering() {
     let before = cmds.lock().unwrap().iter().filter(|c| c.flags == 0).count();
     put(valid(106));
     put(encode(&Sensing {
+        directive: Default::default(),
         agent: 2,
         seq: 108,
         stamp_ns: 0,

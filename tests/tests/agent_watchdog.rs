@@ -31,6 +31,7 @@ const SWARM: &str = "watchdog";
 /// their desired offsets, so the law commands a non-zero velocity.
 fn measurement(seq: u64) -> Vec<u8> {
     encode(&Sensing {
+        directive: Default::default(),
         agent: ID,
         seq,
         stamp_ns: 1_000 * seq,

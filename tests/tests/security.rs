@@ -206,6 +206,7 @@ fn an_agent_cannot_command_sense_or_read_for_another() {
         flags: 0,
     });
     let forged_sensing = encode(&Sensing {
+        directive: Default::default(),
         agent: 4,
         seq: FORGED_SEQ,
         stamp_ns: 0,

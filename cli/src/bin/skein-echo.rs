@@ -180,6 +180,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
             let rel = |k: usize| [1.0 + k as f64 * 0.3, 0.5 - k as f64 * 0.2, 0.1 * k as f64];
             for seq in 1..=(warmup + samples) as u64 {
                 let msg = Sensing {
+                    directive: Default::default(),
                     agent,
                     seq,
                     stamp_ns: seq * 10_000_000,
@@ -220,6 +221,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
                 "lost": lost,
                 "rtt_ns": rtts_ns,
                 "request_bytes": encode(&Sensing {
+                    directive: Default::default(),
                     agent,
                     seq: 1,
                     stamp_ns: 1,

@@ -58,6 +58,7 @@ mod check;
 mod clock;
 mod disturbance;
 mod faults;
+mod maneuvers;
 mod mission;
 mod mocap;
 mod rules;
@@ -82,6 +83,7 @@ pub use avoidance::{Avoidance, AvoidanceMode, Escape};
 pub use clock::{Clock, ClockMode};
 pub use disturbance::{CommandScale, Disturbance, Downwash, Wind};
 pub use faults::{Fault, OperatorFault};
+pub use maneuvers::{default_leaders, Feedforward, Maneuver, ManeuverKind, Path3, Steering, Trigger};
 pub use mission::{Landing, Mission};
 pub use mocap::{Mocap, Occlusion, OcclusionStyle, Window};
 pub use sensing::{Sensing, SensingFrame, SensingSource, Yaw};
@@ -110,6 +112,13 @@ pub struct Scenario {
     pub converged_threshold: f64,
     /// Scripted faults, in the order written.
     pub faults: Vec<Fault>,
+    /// Every formation the mission flies: `formations[0]` is `formation`, the rest are the
+    /// reshape targets of `maneuvers` in order (points already assigned to agents).
+    pub formations: Vec<Formation>,
+    /// `[[maneuvers]]`, in the order they run.
+    pub maneuvers: Vec<Maneuver>,
+    /// `[steering]`: who leads the maneuvers.
+    pub steering: Steering,
 }
 
 /// The whole file as written; each section converts and checks its own part.
@@ -142,6 +151,10 @@ struct Raw {
     converged_threshold: f64,
     #[serde(default)]
     faults: Vec<faults::RawFault>,
+    #[serde(default)]
+    maneuvers: Vec<maneuvers::RawManeuver>,
+    #[serde(default)]
+    steering: Option<maneuvers::RawSteering>,
 }
 
 fn d_threshold() -> f64 {
@@ -149,6 +162,26 @@ fn d_threshold() -> f64 {
 }
 
 impl Scenario {
+    /// Whom agent `i` is measured against: its neighbours in every formation the mission
+    /// flies (one graph without reshapes), ascending. The sensing service measures all of
+    /// them; the agent's law uses those of the formation it holds now.
+    pub fn sensing_neighbors(&self, i: usize) -> Vec<u32> {
+        let mut v: Vec<u32> = self
+            .all_formations()
+            .flat_map(|f| f.neighbors(i))
+            .map(|j| j as u32)
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
+    /// `formation`, then the reshape targets (`formations[1..]`): read through here, so a
+    /// study that swaps `formation` after loading is still seen.
+    pub fn all_formations(&self) -> impl Iterator<Item = &Formation> {
+        std::iter::once(&self.formation).chain(self.formations.iter().skip(1))
+    }
+
     /// Read a scenario and the formation it names, and check them against each other.
     pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
         let text = read(path)?;
@@ -163,6 +196,9 @@ impl Scenario {
         let formation_path = dir.join(&raw.formation);
         let formation = Formation::load(&formation_path)?;
         let gains_path = raw.gains.as_ref().map(|g| dir.join(g));
+        let plan = maneuvers::check(path, dir, &formation, raw.maneuvers, raw.steering)?;
+        let mut formations = vec![formation.clone()];
+        formations.extend(plan.extra_formations.into_iter().map(|(_, f)| f));
         let scenario = Scenario {
             path: path.to_path_buf(),
             formation_path,
@@ -184,6 +220,9 @@ impl Scenario {
             agent: raw.agent.check(path)?,
             converged_threshold: positive(path, "converged_threshold", raw.converged_threshold)?,
             faults: faults::check(path, raw.faults)?,
+            formations,
+            maneuvers: plan.maneuvers,
+            steering: plan.steering,
         };
         rules::check(&scenario)?;
         Ok(scenario)

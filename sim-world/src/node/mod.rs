@@ -113,6 +113,7 @@ impl WorldNode {
         let timing = f.timing(&summary, mode);
         if let Some(dir) = &self.out_dir {
             outputs::write(dir, &summary, Some(&timing))?;
+            outputs::write_maneuvers(dir, outputs::maneuvers_csv(&f.world).as_deref())?;
         }
         let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
         let _ = f.bus.session.put(f.bus.keys.summary(), json).await;
