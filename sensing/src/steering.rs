@@ -576,10 +576,7 @@ mod tests {
         let f = s.directive(1, SQUARE[1], |v| v);
         assert_eq!((f.goal, f.velocity), (None, [0.5, 0.0, 0.0]));
         // In the agent's own frame (turned 90 degrees): the same vector, turned back.
-        let g = s
-            .directive(0, SQUARE[0], |v| [v[1], -v[0], v[2]])
-            .goal
-            .unwrap();
+        let g = s.directive(0, SQUARE[0], |v| [v[1], -v[0], v[2]]).goal.unwrap();
         assert!((g[1] + 0.5).abs() < 1e-12, "{g:?}");
         s.update(6.0, &SQUARE);
         assert!(!s.moving() && s.finished());

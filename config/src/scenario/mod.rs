@@ -46,6 +46,12 @@
 //! [mission]
 //! takeoff_height = 0.7
 //! landing = "ordered"            # lowest first, to clear spots; or "straight"
+//! [[maneuvers]]                  # translate, rotate, scale, reshape in flight (docs/MANEUVERS.md)
+//! kind = "reshape"
+//! formation = "line.toml"
+//! after = "converged"
+//! [steering]                     # who leads the maneuvers
+//! leaders = [0, 3]
 //! ```
 //!
 //! The file is split by section: each section's module holds its public type, its raw (as
