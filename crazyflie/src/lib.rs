@@ -10,7 +10,20 @@
 //!   emergency stop;
 //! - [`safety`]: the per-vehicle safety envelope (geofence, mocap loss, battery, the
 //!   bridge's own command watchdog that acts before the firmware's 0.5 s).
+//! - [`core`]: one radio's bridge logic, pure: what goes on the radio at each tick and for
+//!   each mocap frame (setpoints, hand-over, take-off and landing, e-stop, packed poses).
+//! - [`config`]: the configuration file (radios, vehicles, agents, mocap bodies, limits).
+//!
+//! And the process around them (`skein-crazyflie`): [`link`] (radio, USB and CrazySim-style
+//! UDP links, broadcasts) and [`node`] (Zenoh in, radios out, telemetry).
 
+pub mod config;
+pub mod core;
 pub mod frame;
+pub mod link;
+pub mod node;
 pub mod packets;
 pub mod safety;
+
+/// The link crate the packets are built on, for users of [`packets`].
+pub use crazyflie_link;

@@ -8,6 +8,11 @@
 //! | notify setpoint stop (hand over to the high-level commander) | 7 | 1 | `00`, remain valid (ms) u32 LE |
 //! | packed external poses (broadcast) | 6 | 1 | `09`, then per vehicle: id u8, x y z i16 LE (mm), quaternion u32 LE (compressed): 11 bytes, 2 per packet |
 //! | emergency stop (broadcast) | 6 | 1 | `03` |
+//! | high-level take-off | 8 | 0 | `07`, group u8, height f32, yaw f32, use current yaw u8, duration f32 |
+//! | high-level land | 8 | 0 | `08`, the same fields as take-off |
+//! | high-level go-to (hold a point) | 8 | 0 | `0C`, group, relative u8, linear u8, x y z yaw duration f32 |
+//! | high-level stop (motors off) | 8 | 0 | `03`, group |
+//! | emergency stop (unicast, supervisor) | 9 | 1 | `03` |
 //!
 //! The packed pose is how one radio serves many vehicles: every vehicle on a channel hears
 //! every broadcast and keeps the item whose id is the last byte of its own address.
@@ -23,6 +28,14 @@ pub const LOCALIZATION_PORT: u8 = 6;
 pub const LOCALIZATION_GENERIC_CHANNEL: u8 = 1;
 pub const TYPE_EXT_POSE_PACKED: u8 = 9;
 pub const TYPE_EMERGENCY_STOP: u8 = 3;
+pub const HL_COMMANDER_PORT: u8 = 8;
+pub const HL_TAKEOFF: u8 = 7;
+pub const HL_LAND: u8 = 8;
+pub const HL_STOP: u8 = 3;
+pub const HL_GO_TO: u8 = 12;
+pub const SUPERVISOR_PORT: u8 = 9;
+pub const SUPERVISOR_COMMAND_CHANNEL: u8 = 1;
+pub const SUPERVISOR_EMERGENCY_STOP: u8 = 3;
 /// CRTP payload limit (bytes after the header).
 pub const CRTP_MAX_DATA: usize = 30;
 /// One packed pose item: id, 3 x i16, u32.
@@ -64,6 +77,156 @@ pub fn emergency_stop_broadcast() -> Packet {
         LOCALIZATION_GENERIC_CHANNEL,
         vec![TYPE_EMERGENCY_STOP],
     )
+}
+
+/// High-level take-off to `height` (m, world z) over `duration_s`, keeping the current
+/// yaw, for every group (the bridge addresses one vehicle per link).
+pub fn hl_takeoff(height: f32, duration_s: f32) -> Packet {
+    hl_vertical(HL_TAKEOFF, height, duration_s)
+}
+
+/// High-level land to `height` (m) over `duration_s`, keeping the current yaw.
+pub fn hl_land(height: f32, duration_s: f32) -> Packet {
+    hl_vertical(HL_LAND, height, duration_s)
+}
+
+fn hl_vertical(kind: u8, height: f32, duration_s: f32) -> Packet {
+    let mut d = vec![kind, 0];
+    d.extend_from_slice(&height.to_le_bytes());
+    d.extend_from_slice(&0f32.to_le_bytes());
+    d.push(1);
+    d.extend_from_slice(&duration_s.to_le_bytes());
+    Packet::new(HL_COMMANDER_PORT, 0, d)
+}
+
+/// High-level go-to an absolute world point with heading `yaw` (rad) over `duration_s`:
+/// how the bridge makes the high-level commander hold where the vehicle is.
+pub fn hl_go_to(pos: [f32; 3], yaw: f32, duration_s: f32) -> Packet {
+    let mut d = vec![HL_GO_TO, 0, 0, 0];
+    for c in [pos[0], pos[1], pos[2], yaw, duration_s] {
+        d.extend_from_slice(&c.to_le_bytes());
+    }
+    Packet::new(HL_COMMANDER_PORT, 0, d)
+}
+
+/// High-level stop: the plan ends and the motors stop (sent after a landing).
+pub fn hl_stop() -> Packet {
+    Packet::new(HL_COMMANDER_PORT, 0, vec![HL_STOP, 0])
+}
+
+/// The supervisor's emergency stop, to one vehicle.
+pub fn emergency_stop_unicast() -> Packet {
+    Packet::new(
+        SUPERVISOR_PORT,
+        SUPERVISOR_COMMAND_CHANNEL,
+        vec![SUPERVISOR_EMERGENCY_STOP],
+    )
+}
+
+/// What an uplink packet asks of the firmware, as far as a bridge or a fake firmware
+/// cares. The inverse of the builders above; anything else is `Other`, and a packet of a
+/// known kind with the wrong length is `Malformed` (never a panic).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Uplink {
+    VelocityWorld { v: [f32; 3], yaw_rate_dps: f32 },
+    NotifySetpointStop { remain_valid_ms: u32 },
+    TakeOff { height: f32, duration_s: f32 },
+    Land { height: f32, duration_s: f32 },
+    GoTo { pos: [f32; 3], yaw: f32, duration_s: f32, relative: bool },
+    Stop,
+    PackedPoses(Vec<DecodedPose>),
+    /// Broadcast (localization) or unicast (supervisor) emergency stop.
+    EmergencyStop,
+    Malformed,
+    Other,
+}
+
+/// One item of a packed-pose broadcast, decoded: millimetres back to metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecodedPose {
+    pub id: u8,
+    pub pos_m: [f64; 3],
+    pub quat_xyzw: [f64; 4],
+}
+
+fn f32_at(d: &[u8], i: usize) -> f32 {
+    f32::from_le_bytes([d[i], d[i + 1], d[i + 2], d[i + 3]])
+}
+
+pub fn decode(p: &Packet) -> Uplink {
+    let d = p.get_data();
+    let Some(&kind) = d.first() else {
+        return Uplink::Other;
+    };
+    let need = |n: usize, u: Uplink| if d.len() == n { u } else { Uplink::Malformed };
+    match (p.get_port(), p.get_channel(), kind) {
+        (GENERIC_SETPOINT_PORT, SETPOINT_CHANNEL, TYPE_VELOCITY_WORLD) => {
+            if d.len() != 17 {
+                return Uplink::Malformed;
+            }
+            Uplink::VelocityWorld {
+                v: [f32_at(d, 1), f32_at(d, 5), f32_at(d, 9)],
+                yaw_rate_dps: f32_at(d, 13),
+            }
+        }
+        (GENERIC_SETPOINT_PORT, META_CHANNEL, TYPE_NOTIFY_SETPOINT_STOP) => {
+            if d.len() != 5 {
+                return Uplink::Malformed;
+            }
+            Uplink::NotifySetpointStop {
+                remain_valid_ms: u32::from_le_bytes([d[1], d[2], d[3], d[4]]),
+            }
+        }
+        (HL_COMMANDER_PORT, 0, HL_TAKEOFF | HL_LAND) => {
+            if d.len() != 15 {
+                return Uplink::Malformed;
+            }
+            let (height, duration_s) = (f32_at(d, 2), f32_at(d, 11));
+            if kind == HL_TAKEOFF {
+                Uplink::TakeOff { height, duration_s }
+            } else {
+                Uplink::Land { height, duration_s }
+            }
+        }
+        (HL_COMMANDER_PORT, 0, HL_GO_TO) => {
+            if d.len() != 24 {
+                return Uplink::Malformed;
+            }
+            Uplink::GoTo {
+                pos: [f32_at(d, 4), f32_at(d, 8), f32_at(d, 12)],
+                yaw: f32_at(d, 16),
+                duration_s: f32_at(d, 20),
+                relative: d[2] != 0,
+            }
+        }
+        (HL_COMMANDER_PORT, 0, HL_STOP) => need(2, Uplink::Stop),
+        (SUPERVISOR_PORT, SUPERVISOR_COMMAND_CHANNEL, SUPERVISOR_EMERGENCY_STOP) => {
+            need(1, Uplink::EmergencyStop)
+        }
+        (LOCALIZATION_PORT, LOCALIZATION_GENERIC_CHANNEL, TYPE_EMERGENCY_STOP) => {
+            need(1, Uplink::EmergencyStop)
+        }
+        (LOCALIZATION_PORT, LOCALIZATION_GENERIC_CHANNEL, TYPE_EXT_POSE_PACKED) => {
+            let items = &d[1..];
+            if items.is_empty() || items.len() % PACKED_POSE_ITEM != 0 {
+                return Uplink::Malformed;
+            }
+            Uplink::PackedPoses(
+                items
+                    .chunks(PACKED_POSE_ITEM)
+                    .map(|c| {
+                        let mm = |k: usize| i16::from_le_bytes([c[1 + 2 * k], c[2 + 2 * k]]) as f64 / 1000.0;
+                        DecodedPose {
+                            id: c[0],
+                            pos_m: [mm(0), mm(1), mm(2)],
+                            quat_xyzw: quat_decompress(u32::from_le_bytes([c[7], c[8], c[9], c[10]])),
+                        }
+                    })
+                    .collect(),
+            )
+        }
+        _ => Uplink::Other,
+    }
 }
 
 /// One vehicle's pose for the broadcast: `id` is the last byte of its radio address.
@@ -260,6 +423,106 @@ mod tests {
             "9 bits per element: {} deg",
             worst.to_degrees()
         );
+    }
+
+    #[test]
+    fn high_level_commander_bytes() {
+        let t = bytes(&hl_takeoff(0.7, 2.0));
+        let mut want = vec![0x80, 0x07, 0x00];
+        want.extend_from_slice(&0.7f32.to_le_bytes());
+        want.extend_from_slice(&0f32.to_le_bytes());
+        want.push(1);
+        want.extend_from_slice(&2.0f32.to_le_bytes());
+        assert_eq!(t, want);
+        let l = bytes(&hl_land(0.0, 2.5));
+        assert_eq!(&l[..3], &[0x80, 0x08, 0x00]);
+        assert_eq!(l.len(), 16);
+        assert_eq!(bytes(&hl_stop()), vec![0x80, 0x03, 0x00]);
+        assert_eq!(bytes(&emergency_stop_unicast()), vec![0x91, 0x03]);
+        let g = bytes(&hl_go_to([0.5, -1.0, 0.7], 0.25, 0.5));
+        assert_eq!(&g[..5], &[0x80, 0x0C, 0x00, 0x00, 0x00]);
+        assert_eq!(&g[5..9], &0.5f32.to_le_bytes());
+        assert_eq!(&g[21..25], &0.5f32.to_le_bytes());
+    }
+
+    #[test]
+    fn decode_is_the_inverse_of_every_builder_and_never_panics() {
+        assert_eq!(
+            decode(&velocity_world([0.25, -0.5, 1.0], 0.0)),
+            Uplink::VelocityWorld {
+                v: [0.25, -0.5, 1.0],
+                yaw_rate_dps: 0.0
+            }
+        );
+        assert_eq!(
+            decode(&notify_setpoint_stop(100)),
+            Uplink::NotifySetpointStop { remain_valid_ms: 100 }
+        );
+        assert_eq!(
+            decode(&hl_takeoff(0.7, 2.0)),
+            Uplink::TakeOff {
+                height: 0.7,
+                duration_s: 2.0
+            }
+        );
+        assert_eq!(
+            decode(&hl_land(0.0, 2.5)),
+            Uplink::Land {
+                height: 0.0,
+                duration_s: 2.5
+            }
+        );
+        assert_eq!(
+            decode(&hl_go_to([0.5, -1.0, 0.7], 0.25, 0.5)),
+            Uplink::GoTo {
+                pos: [0.5, -1.0, 0.7],
+                yaw: 0.25,
+                duration_s: 0.5,
+                relative: false
+            }
+        );
+        assert_eq!(decode(&hl_stop()), Uplink::Stop);
+        assert_eq!(decode(&emergency_stop_broadcast()), Uplink::EmergencyStop);
+        assert_eq!(decode(&emergency_stop_unicast()), Uplink::EmergencyStop);
+        let pose = PackedPose {
+            id: 0xE3,
+            pos_m: [1.234, -0.5, 0.7],
+            quat_xyzw: [0.0, 0.0, 0.0, 1.0],
+        };
+        let (pk, _) = packed_poses(&[pose, PackedPose { id: 0xE4, ..pose }]);
+        match decode(&pk[0]) {
+            Uplink::PackedPoses(items) => {
+                assert_eq!(items.len(), 2);
+                assert_eq!(items[0].id, 0xE3);
+                assert_eq!(items[1].id, 0xE4);
+                for k in 0..3 {
+                    assert!((items[0].pos_m[k] - pose.pos_m[k]).abs() < 1e-9);
+                }
+                assert_eq!(items[0].quat_xyzw, [0.0, 0.0, 0.0, 1.0]);
+            }
+            other => panic!("{other:?}"),
+        }
+        // Every truncation of every packet decodes to something, never a panic; a known
+        // kind cut short is Malformed.
+        for p in [
+            velocity_world([0.1, 0.2, 0.3], 0.0),
+            hl_takeoff(0.7, 2.0),
+            hl_go_to([0.0; 3], 0.0, 0.5),
+            pk[0].clone(),
+        ] {
+            let d = p.get_data().to_vec();
+            for cut in 1..d.len() {
+                let short = Packet::new(p.get_port(), p.get_channel(), d[..cut].to_vec());
+                let whole_items = d[0] == TYPE_EXT_POSE_PACKED && cut > 1 && (cut - 1) % PACKED_POSE_ITEM == 0;
+                if whole_items {
+                    assert!(matches!(decode(&short), Uplink::PackedPoses(v) if v.len() == 1));
+                } else {
+                    assert_eq!(decode(&short), Uplink::Malformed, "{:?} cut at {cut}", d);
+                }
+            }
+        }
+        assert_eq!(decode(&Packet::new(7, 0, vec![])), Uplink::Other);
+        assert_eq!(decode(&Packet::new(3, 0, vec![1, 2])), Uplink::Other);
     }
 
     #[test]

@@ -108,7 +108,31 @@ pub enum Reason {
     BatteryCritical,
     BatteryReadingInvalid,
     AgentSilent,
+    /// The operator's e-stop.
     Operator,
+    /// The operator (or the end of the mission) lands the swarm.
+    OperatorLand,
+    /// The radio link to the vehicle went down.
+    LinkLost,
+    /// The vehicle did not reach its take-off height in time.
+    TakeOffFailed,
+}
+
+impl Reason {
+    /// A stable name, for telemetry and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Reason::Geofence => "geofence",
+            Reason::MocapLost => "mocap-lost",
+            Reason::BatteryCritical => "battery-critical",
+            Reason::BatteryReadingInvalid => "battery-reading-invalid",
+            Reason::AgentSilent => "agent-silent",
+            Reason::Operator => "operator-estop",
+            Reason::OperatorLand => "operator-land",
+            Reason::LinkLost => "link-lost",
+            Reason::TakeOffFailed => "take-off-failed",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -195,6 +219,16 @@ impl Envelope {
         } else {
             self.battery_low_since = None;
         }
+    }
+
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// Land now for a reason the envelope does not watch itself (the operator, a lost
+    /// link, a failed take-off). Latched like every landing.
+    pub fn land_now(&mut self, r: Reason) -> Action {
+        self.land(r)
     }
 
     /// The operator's e-stop.

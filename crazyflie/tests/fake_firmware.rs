@@ -182,3 +182,70 @@ async fn crazyflie_lib_connects_to_the_fake_and_sends_the_bytes_the_bridge_build
     let sup = wait_for(&rec, 9, 1).await;
     assert_eq!(bytes(&sup[0]), vec![0x91, 0x03]);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_bridge_command_goes_out_through_crazyflie_lib_as_exactly_its_packets() {
+    use skein_crazyflie::core::Cmd;
+    let (fake, rec) = FakeFirmware::new();
+    let cf = tokio::time::timeout(
+        Duration::from_secs(10),
+        Crazyflie::connect_from_link(Connection::new(Box::new(fake)), NoTocCache),
+    )
+    .await
+    .expect("handshake timed out")
+    .expect("handshake failed");
+    let handshake = rec.lock().unwrap().len();
+    let cmds = [
+        Cmd::TakeOff {
+            height: 0.7,
+            duration_s: 2.0,
+        },
+        Cmd::Velocity([0.125, -0.25, 0.05]),
+        Cmd::HandOver {
+            pos: [0.5, -1.0, 0.7],
+            yaw: 1.25,
+            duration_s: 0.5,
+        },
+        Cmd::Land { duration_s: 2.5 },
+        Cmd::MotorsOff,
+        Cmd::EmergencyStop,
+    ];
+    let mut want = Vec::new();
+    for c in cmds {
+        skein_crazyflie::node::send_cmd(&cf, c).await.unwrap();
+        want.extend(c.packets().iter().map(bytes));
+    }
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let got: Vec<Vec<u8>> = rec.lock().unwrap()[handshake..].iter().map(bytes).collect();
+        if got.len() >= want.len() {
+            assert_eq!(got, want);
+            break;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "only {} of {} packets", got.len(), want.len());
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_udp_link_is_one_datagram_per_packet_in_crazysim_style() {
+    use skein_crazyflie::link::{UdpLink, UDP_GOODBYE, UDP_HELLO};
+    let peer = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let link = UdpLink::open(peer.local_addr().unwrap()).await.unwrap();
+    let mut buf = [0u8; 64];
+    let (n, from) = peer.recv_from(&mut buf).await.unwrap();
+    assert_eq!(&buf[..n], &[UDP_HELLO], "hello first");
+    link.send_packet(packets::velocity_world([0.25, -0.5, 1.0], 0.0)).await.unwrap();
+    let (n, _) = peer.recv_from(&mut buf).await.unwrap();
+    assert_eq!(buf[..n].to_vec(), bytes(&packets::velocity_world([0.25, -0.5, 1.0], 0.0)));
+    // An empty datagram is no packet (it has no header); the next one is.
+    peer.send_to(&[], from).await.unwrap();
+    peer.send_to(&[0xD1, 0x00, 12], from).await.unwrap();
+    let p = tokio::time::timeout(Duration::from_secs(5), link.recv_packet()).await.unwrap().unwrap();
+    assert_eq!((p.get_port(), p.get_channel(), p.get_data().clone()), (13, 1, vec![0, 12]));
+    link.close().await;
+    let (n, _) = peer.recv_from(&mut buf).await.unwrap();
+    assert_eq!(&buf[..n], &[UDP_GOODBYE]);
+    assert!(link.send_packet(packets::hl_stop()).await.is_err(), "closed");
+    assert!(!link.wait_close().await.is_empty());
+}

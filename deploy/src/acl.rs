@@ -13,6 +13,7 @@
 //! | `sensing` | `P/agent/*/sensing`, `P/sensing/**` | `P/mocap/**`, `P/world/**` | watch `P/alive/**`, token `P/alive/sensing` | mocap, world |
 //! | `operator` (launcher, `skein status/land/estop`) | `P/operator` | `P/world/**`, `P/agent/*/status` | watch `P/alive/**` | world, status |
 //! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**`, token `P/alive/observer` | everything |
+//! | `radio` (`skein-crazyflie`, the radio bridge) | `P/radio/**` (telemetry) | `P/agent/*/cmd_vel`, `P/mocap/**`, `P/operator` | – | commands, mocap, operator |
 //!
 //! Everyone may *receive* subscriber declarations under `P/**`: that is how a publisher
 //! learns that someone listens (matching), and it reveals key names only, never data.
@@ -42,11 +43,15 @@ pub enum Role {
     Sensing,
     Operator,
     Observer,
+    /// The radio bridge (`skein-crazyflie`), in the world's place on real vehicles: it
+    /// hears the agents' commands, the mocap and the operator (land, e-stop), and says
+    /// nothing but its telemetry.
+    Radio,
 }
 
 impl Role {
     /// Infrastructure roles, each one user.
-    pub const INFRA: [Role; 4] = [Role::World, Role::Sensing, Role::Operator, Role::Observer];
+    pub const INFRA: [Role; 5] = [Role::World, Role::Sensing, Role::Operator, Role::Observer, Role::Radio];
 
     pub fn user(&self) -> String {
         match self {
@@ -55,6 +60,7 @@ impl Role {
             Role::Sensing => "sensing".into(),
             Role::Operator => "operator".into(),
             Role::Observer => "observer".into(),
+            Role::Radio => "radio".into(),
         }
     }
 }
@@ -440,6 +446,24 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
             ),
         ],
     );
+    grant(
+        Role::Radio,
+        vec![
+            rule("radio-publish", "ingress", &["put"], vec![keys.radio_all()]),
+            rule(
+                "radio-subscribe",
+                "ingress",
+                &["declare_subscriber"],
+                vec![keys.cmd_vel_all(), k("mocap/**"), keys.operator()],
+            ),
+            rule(
+                "radio-receive",
+                "egress",
+                &["put"],
+                vec![keys.cmd_vel_all(), k("mocap/**"), keys.operator()],
+            ),
+        ],
+    );
     // Matching: a publisher learns that a subscriber exists.
     rules.push(rule(
         "everyone-matching",
@@ -511,6 +535,25 @@ mod tests {
                 assert!(subjects.contains(&s), "{s}");
             }
         }
+    }
+
+    #[test]
+    fn the_radio_bridge_hears_commands_mocap_and_the_operator_and_says_only_telemetry() {
+        let keys = Keys::new("t").unwrap();
+        let acl = access_control(&keys, 2, false);
+        let rules = acl["rules"].as_array().unwrap();
+        let of = |id: &str| rules.iter().find(|r| r["id"] == id).unwrap_or_else(|| panic!("rule {id}")).clone();
+        assert_eq!(of("radio-publish")["key_exprs"], json!(["skein/v1/t/radio/**"]));
+        assert_eq!(of("radio-publish")["messages"], json!(["put"]));
+        let hears = json!(["skein/v1/t/agent/*/cmd_vel", "skein/v1/t/mocap/**", "skein/v1/t/operator"]);
+        assert_eq!(of("radio-subscribe")["key_exprs"], hears);
+        assert_eq!(of("radio-receive")["key_exprs"], hears);
+        let radio_rules: Vec<&Value> = rules
+            .iter()
+            .filter(|r| r["id"].as_str().is_some_and(|id| id.starts_with("radio-")))
+            .collect();
+        assert_eq!(radio_rules.len(), 3, "no liveliness, no sensing, no world keys");
+        assert!(Secrets::generate(1).dictionary().contains("radio:"));
     }
 
     #[test]

@@ -15,6 +15,7 @@
 //! | `skein/v1/<swarm>/sensing/tick` | sensing service (lock-step) | world | [`SensingTick`](crate::SensingTick) |
 //! | `skein/v1/<swarm>/sensing/status` | sensing service | world, tools | [`SensingStatus`](crate::SensingStatus) |
 //! | `skein/v1/<swarm>/alive/sensing` | liveliness token of the sensing service | world | – |
+//! | `skein/v1/<swarm>/radio/<r>/telemetry` | radio bridge (`skein-crazyflie`), radio `r` | observers, tools | [`RadioTelemetry`](crate::RadioTelemetry) |
 //!
 //! The version is a plain chunk (`v1`), not a verbatim `@v1` chunk, so that `skein/**`
 //! subscriptions and ACL rules match it.
@@ -158,5 +159,17 @@ mod tests {
         for bad in ["", "a/b", "*", "a**", "$x", "a b", "@v1"] {
             assert!(Keys::new(bad).is_err(), "{bad:?}");
         }
+    }
+}
+
+// The radio bridge's keys (issue 16).
+impl Keys {
+    /// The radio bridge's telemetry for its radio `radio` (index in its configuration).
+    pub fn radio_telemetry(&self, radio: u32) -> String {
+        format!("{}/radio/{radio}/telemetry", self.prefix)
+    }
+    /// Every radio's telemetry: everything a radio bridge may publish.
+    pub fn radio_all(&self) -> String {
+        format!("{}/radio/**", self.prefix)
     }
 }

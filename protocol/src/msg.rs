@@ -411,3 +411,100 @@ pub struct SensingStatus {
     /// Measurements published.
     pub measurements: u64,
 }
+
+// ---- radio bridge (skein-crazyflie) -----------------------------------------------------
+
+/// Where the radio bridge has one vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RadioPhase {
+    /// On the ground, waiting until every vehicle of its radio is tracked, commanded and
+    /// charged (`reason` says what is missing).
+    Waiting,
+    /// High-level take-off under way.
+    TakingOff,
+    /// Streaming the agent's commands.
+    Flying,
+    /// The agent went quiet: the high-level commander holds the vehicle.
+    Holding,
+    Landing,
+    /// On the ground, motors off.
+    Landed,
+    /// Emergency-stopped.
+    Stopped,
+}
+
+/// One vehicle in a [`RadioTelemetry`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RadioVehicle {
+    pub agent: u32,
+    pub phase: RadioPhase,
+    /// Why it is waiting, landing or stopped (empty otherwise), e.g. `agent-silent`.
+    pub reason: String,
+    pub link_up: bool,
+    /// Battery voltage (`pm.vbat`), if the vehicle reported one.
+    pub vbat: Option<f64>,
+    pub battery_warning: bool,
+    /// The link's ACK success rate (0..1); radio links only.
+    pub link_quality: Option<f64>,
+    /// Round trip of the link service's echo (ms).
+    pub latency_ms: Option<f64>,
+    /// The firmware supervisor's state bits (`supervisor.read_bitfield`).
+    pub supervisor: Option<u16>,
+    /// Velocity setpoints sent.
+    pub setpoints: u64,
+    /// Agent commands accepted / of them flagged stale (the agent had no measurement).
+    pub commands: u64,
+    pub stale_commands: u64,
+    /// Times the bridge handed the vehicle to the high-level commander.
+    pub handovers: u64,
+    pub cmd_age_s: Option<f64>,
+    pub pose_age_s: Option<f64>,
+}
+
+/// The radio bridge's telemetry for one radio, about once a second on
+/// [`Keys::radio_telemetry`](crate::Keys::radio_telemetry).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RadioTelemetry {
+    /// The radio's index in the bridge's configuration.
+    pub radio: u32,
+    pub vehicles: Vec<RadioVehicle>,
+    /// Mocap frames received, and packed-pose broadcasts sent.
+    pub mocap_frames: u64,
+    pub pose_broadcasts: u64,
+    /// Payloads dropped: did not decode / decoded but invalid / command for an agent no
+    /// radio of this bridge serves.
+    pub dropped_malformed: u64,
+    pub dropped_invalid: u64,
+    pub unknown_agent: u64,
+    /// Packets the radio refused (link down, dongle gone).
+    pub radio_errors: u64,
+}
+
+/// Most vehicles one radio telemetry message may list, and the longest reason.
+pub const MAX_RADIO_VEHICLES: usize = 256;
+pub const MAX_REASON: usize = 64;
+
+impl crate::codec::Validate for RadioTelemetry {
+    fn validate(&self) -> Result<(), String> {
+        if self.vehicles.len() > MAX_RADIO_VEHICLES {
+            return Err(format!("{} vehicles exceeds {MAX_RADIO_VEHICLES}", self.vehicles.len()));
+        }
+        for v in &self.vehicles {
+            if v.reason.len() > MAX_REASON {
+                return Err(format!("reason of {} bytes", v.reason.len()));
+            }
+            for (name, x) in [
+                ("vbat", v.vbat),
+                ("link_quality", v.link_quality),
+                ("latency_ms", v.latency_ms),
+                ("cmd_age_s", v.cmd_age_s),
+                ("pose_age_s", v.pose_age_s),
+            ] {
+                if x.is_some_and(|x| !x.is_finite() || x.abs() > crate::codec::MAX_MAGNITUDE * 1e3) {
+                    return Err(format!("vehicle {}: {name} is not a finite number", v.agent));
+                }
+            }
+        }
+        Ok(())
+    }
+}
