@@ -103,6 +103,10 @@ pub enum Cmd {
     EmergencyStop,
 }
 
+/// After a high-level landing's duration, this much more before the motors go off (the
+/// planner ends on the floor; the vehicle settles).
+pub const LAND_SETTLE_S: f64 = 0.5;
+
 /// How long the last low-level setpoint stays valid after the bridge stops streaming:
 /// none, the high-level commander takes over at once.
 pub const NOTIFY_REMAIN_VALID_MS: u32 = 0;
@@ -182,6 +186,8 @@ struct Vehicle {
     link_up: bool,
     /// The link went down while landing was due: land again when it is back.
     land_on_reconnect: bool,
+    /// The high-level landing's duration: motors off only after it (and on the floor).
+    land_s: f64,
     setpoints: u64,
     commands: u64,
     stale_commands: u64,
@@ -273,6 +279,7 @@ impl RadioCore {
                 // Up once the process has connected to the vehicle.
                 link_up: false,
                 land_on_reconnect: false,
+                land_s: 0.0,
                 setpoints: 0,
                 commands: 0,
                 stale_commands: 0,
@@ -563,8 +570,10 @@ impl RadioCore {
                             continue;
                         }
                     }
-                    // Down on the floor (by mocap): motors off. A lost link cannot take it.
-                    if v.link_up && !airborne && v.pose.is_some() && t - v.since >= 0.3 {
+                    // Down on the floor (by mocap) once the landing had its time: motors
+                    // off. (Earlier, a vehicle a few centimetres up would drop.) A lost
+                    // link cannot take it.
+                    if v.link_up && !airborne && v.pose.is_some() && t - v.since >= v.land_s + LAND_SETTLE_S {
                         v.phase = RadioPhase::Landed;
                         v.since = t;
                         out.push((agent, Cmd::MotorsOff));
@@ -614,10 +623,11 @@ fn stream(v: &mut Vehicle) -> Option<Cmd> {
     Some(Cmd::Velocity(w.map(|x| x as f32)))
 }
 
-fn land_cmd(v: &Vehicle, flight: &Flight) -> Cmd {
+fn land_cmd(v: &mut Vehicle, flight: &Flight) -> Cmd {
     let z = v.pose.map_or(flight.takeoff_height, |p| p.pos[2].max(0.0));
+    v.land_s = (z / flight.land_speed).max(1.0);
     Cmd::Land {
-        duration_s: (z / flight.land_speed).max(1.0) as f32,
+        duration_s: v.land_s as f32,
     }
 }
 
@@ -952,11 +962,19 @@ mod tests {
     fn landing_ends_with_motors_off_on_the_floor() {
         let mut s = Sim::new(2);
         s.airborne();
+        let t_land = s.t;
         let out = s.core.land_all(s.t);
         assert_eq!(out.len(), 2);
         assert!(matches!(out[0].1, Cmd::Land { duration_s } if (duration_s - 0.7 / 0.3).abs() < 1e-5));
         for _ in 0..40 {
             assert!(s.step(&[0, 1], [0.3, 0.0, 0.0]).is_empty(), "no setpoints while landing");
+        }
+        // On the floor before the landing's time is up: not yet (the mocap may be a few
+        // centimetres off, and motors off in the air is a drop).
+        s.z = 0.02;
+        assert!(s.step(&[0, 1], [0.0; 3]).is_empty());
+        while s.t < t_land + 0.7 / 0.3 + LAND_SETTLE_S - 0.011 {
+            assert!(s.step(&[0, 1], [0.0; 3]).is_empty());
         }
         s.z = 0.0;
         let out = s.step(&[0, 1], [0.0; 3]);

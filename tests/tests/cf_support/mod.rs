@@ -1,0 +1,356 @@
+//! The radio bridge's closed loop without hardware, shared by its process test and its
+//! latency bench: a router with the default-deny ACL, the fake Crazyflie firmware (every
+//! vehicle on its own UDP port, one broadcast port per radio, mocap published on Zenoh),
+//! the real `skein-crazyflie` bridge, `skein-sensing` and one `skein-agent` per vehicle,
+//! each process with its own login. The test watches the bus as an observer and reads the
+//! fake firmware's recording afterwards.
+
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use skein_bus::zenoh;
+use skein_deploy::acl::{Role, Secrets, USERS_FILE};
+use skein_protocol::{decode, encode, CmdVel, Keys, MocapFrame, OperatorAction, OperatorCmd, RadioPhase, RadioTelemetry};
+use skein_tests::*;
+use zenoh::Wait;
+
+pub fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+/// What the test saw on the bus.
+#[derive(Default)]
+pub struct Seen {
+    pub telemetry: BTreeMap<u32, RadioTelemetry>,
+    pub last_frame: Option<MocapFrame>,
+    /// Each body's latest heading (rad), from the frames' quaternions.
+    pub yaw: BTreeMap<String, f64>,
+    /// Every agent command, with the time the test received it.
+    pub cmds: Vec<(u64, CmdVel)>,
+}
+
+impl Seen {
+    pub fn vehicle(&self, agent: u32) -> Option<&skein_protocol::RadioVehicle> {
+        self.telemetry.values().flat_map(|t| &t.vehicles).find(|v| v.agent == agent)
+    }
+    pub fn phase(&self, agent: u32) -> Option<RadioPhase> {
+        self.vehicle(agent).map(|v| v.phase)
+    }
+}
+
+/// One line of the fake firmware's recording.
+#[derive(Debug, Clone)]
+pub enum Rec {
+    Rx {
+        t_ns: u64,
+        port: u16,
+        vehicle: Option<usize>,
+        bytes: Vec<u8>,
+    },
+    Mocap {
+        t_ns: u64,
+        frame: u64,
+        pos: Vec<Option<[f64; 3]>>,
+    },
+    Event {
+        t_ns: u64,
+        vehicle: usize,
+        event: String,
+    },
+    Toggle {
+        t_ns: u64,
+        on: bool,
+    },
+}
+
+pub fn read_recording(p: &Path) -> Vec<Rec> {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let unhex = |s: &str| (0..s.len() / 2).map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).unwrap()).collect();
+    text.lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}"));
+            let t_ns = v["t_ns"].as_u64().unwrap();
+            match v["kind"].as_str().unwrap() {
+                "rx" => Rec::Rx {
+                    t_ns,
+                    port: v["port"].as_u64().unwrap() as u16,
+                    vehicle: v["vehicle"].as_u64().map(|x| x as usize),
+                    bytes: unhex(v["bytes"].as_str().unwrap()),
+                },
+                "mocap" => Rec::Mocap {
+                    t_ns,
+                    frame: v["frame"].as_u64().unwrap(),
+                    pos: v["pos"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|p| {
+                            p.as_array()
+                                .map(|a| [a[0].as_f64().unwrap(), a[1].as_f64().unwrap(), a[2].as_f64().unwrap()])
+                        })
+                        .collect(),
+                },
+                "event" => Rec::Event {
+                    t_ns,
+                    vehicle: v["vehicle"].as_u64().unwrap() as usize,
+                    event: v["event"].as_str().unwrap().to_owned(),
+                },
+                "toggle" => Rec::Toggle {
+                    t_ns,
+                    on: v["on"].as_bool().unwrap(),
+                },
+                k => panic!("unknown record kind {k}"),
+            }
+        })
+        .collect()
+}
+
+/// How to lay the swarm out.
+pub struct Layout {
+    /// Agents per radio (radio r's vehicles have pose ids 1, 2, ... in agent order + 1).
+    pub radios: Vec<Vec<u32>>,
+    /// The scenario (TOML) without its formation line.
+    pub scenario: String,
+    /// Extra arguments of the fake firmware (`--freeze`, `--toggle ...`).
+    pub fake_args: Vec<String>,
+    /// The bridge's setpoint rate.
+    pub rate_hz: f64,
+}
+
+pub struct Swarm {
+    pub dir: PathBuf,
+    pub keys: Keys,
+    pub ports: Vec<u16>,
+    pub broadcast: Vec<u16>,
+    pub seen: Arc<Mutex<Seen>>,
+    pub rt: tokio::runtime::Runtime,
+    operator: zenoh::Session,
+    _observer: zenoh::Session,
+    pub fake: Option<std::process::Child>,
+    pub agents: Vec<Option<KillOnDrop>>,
+    _others: Vec<KillOnDrop>,
+}
+
+impl Drop for Swarm {
+    fn drop(&mut self) {
+        if let Some(mut f) = self.fake.take() {
+            let _ = f.kill();
+            let _ = f.wait();
+        }
+    }
+}
+
+fn session(rt: &tokio::runtime::Runtime, ep: &str, swarm: &str, c: skein_bus::Credentials) -> zenoh::Session {
+    let mut b = skein_bus::BusArgs::local(ep, swarm);
+    b.credentials = Some(c);
+    b.connect_timeout_s = 20.0;
+    rt.block_on(b.open()).unwrap()
+}
+
+impl Swarm {
+    pub fn start(name: &str, layout: Layout) -> Swarm {
+        let dir = scratch(name);
+        let gains = pyramid_gains(&dir);
+        let n: usize = layout.radios.iter().map(|r| r.len()).sum();
+        let scenario = dir.join("scenario.toml");
+        std::fs::write(&scenario, format!("formation = 'pyr.toml'\n{}", layout.scenario)).unwrap();
+        let keys = Keys::new(name).unwrap();
+        let sdir = dir.join("secrets");
+        let secrets = Secrets::generate(n);
+        secrets.write(&sdir, &keys, &sdir.join(USERS_FILE)).unwrap();
+        let ep = format!("tcp/127.0.0.1:{}", free_port());
+        let mut others = vec![spawn_router(&ep, &sdir, &dir.join("router.log"))];
+        let conn = |role: Role| {
+            let a = strings(&["--connect", &ep, "--swarm", name]);
+            (a, login_env(secrets.credentials(role)))
+        };
+
+        // The test's own eyes and hands: an observer and an operator.
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let observer = session(&rt, &ep, name, secrets.credentials(Role::Observer));
+        let operator = session(&rt, &ep, name, secrets.credentials(Role::Operator));
+        let seen: Arc<Mutex<Seen>> = Arc::default();
+        let s = seen.clone();
+        observer
+            .declare_subscriber(format!("{}/radio/*/telemetry", keys.prefix()))
+            .callback(move |m| {
+                if let Ok(t) = decode::<RadioTelemetry>(&m.payload().to_bytes()) {
+                    s.lock().unwrap().telemetry.insert(t.radio, t);
+                }
+            })
+            .background()
+            .wait()
+            .unwrap();
+        let s = seen.clone();
+        observer
+            .declare_subscriber(keys.mocap_frame())
+            .callback(move |m| {
+                if let Ok(f) = decode::<MocapFrame>(&m.payload().to_bytes()) {
+                    let mut s = s.lock().unwrap();
+                    for b in f.bodies.iter().filter(|b| !b.occluded) {
+                        let [x, y, z, w] = b.quaternion;
+                        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+                        s.yaw.insert(b.name.clone(), yaw);
+                    }
+                    s.last_frame = Some(f);
+                }
+            })
+            .background()
+            .wait()
+            .unwrap();
+        let s = seen.clone();
+        observer
+            .declare_subscriber(keys.cmd_vel_all())
+            .callback(move |m| {
+                if let Ok(c) = decode::<CmdVel>(&m.payload().to_bytes()) {
+                    s.lock().unwrap().cmds.push((unix_ns(), c));
+                }
+            })
+            .background()
+            .wait()
+            .unwrap();
+
+        // Ports: one per vehicle, one broadcast port per radio.
+        let mut free = free_udp_ports(n + layout.radios.len()).into_iter();
+        let ports: Vec<u16> = free.by_ref().take(n).collect();
+        let broadcast: Vec<u16> = free.collect();
+        let mut bridge = format!("rate_hz = {}\n[safety]\nfence_min = [-3.0, -3.0, -0.05]\nfence_max = [3.0, 3.0, 2.5]\n", layout.rate_hz);
+        for (r, agents) in layout.radios.iter().enumerate() {
+            bridge += &format!("[[radio]]\nbroadcast = 'udp://127.0.0.1:{}'\n", broadcast[r]);
+            for (k, &a) in agents.iter().enumerate() {
+                bridge += &format!(
+                    "[[radio.vehicle]]\nagent = {a}\nuri = 'udp://127.0.0.1:{}'\npose_id = {}\n",
+                    ports[a as usize],
+                    k + 1
+                );
+            }
+        }
+        let bridge_cfg = dir.join("bridge.toml");
+        std::fs::write(&bridge_cfg, bridge).unwrap();
+
+        let join = |p: &[u16]| p.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
+        let (mut args, env) = conn(Role::World);
+        args.extend(strings(&[
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--ports",
+            &join(&ports),
+            "--broadcast",
+            &join(&broadcast),
+            "--record",
+            dir.join("firmware.jsonl").to_str().unwrap(),
+        ]));
+        args.extend(layout.fake_args.iter().cloned());
+        let log = std::fs::File::create(dir.join("fake.log")).unwrap();
+        let fake = std::process::Command::new(bin("skein-fake-crazyflie"))
+            .args(&args)
+            .envs(env)
+            .stdin(std::process::Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        let (mut args, env) = conn(Role::Sensing);
+        args.extend(strings(&["--scenario", scenario.to_str().unwrap(), "--clock", "realtime"]));
+        others.push(spawn_logged(&bin("skein-sensing"), &args, &env, &dir.join("sensing.log")));
+        let mut agents = Vec::new();
+        for i in 0..n as u32 {
+            let (mut args, env) = conn(Role::Agent(i));
+            args.extend(strings(&["--id", &i.to_string(), "--gains", gains.to_str().unwrap()]));
+            agents.push(Some(spawn_logged(&bin("skein-agent"), &args, &env, &dir.join(format!("agent-{i}.log")))));
+        }
+        let (mut args, env) = conn(Role::Radio);
+        args.extend(strings(&["--config", bridge_cfg.to_str().unwrap()]));
+        others.push(spawn_logged(&bin("skein-crazyflie"), &args, &env, &dir.join("bridge.log")));
+        Swarm {
+            dir,
+            keys,
+            ports,
+            broadcast,
+            seen,
+            rt,
+            operator,
+            _observer: observer,
+            fake: Some(fake),
+            agents,
+            _others: others,
+        }
+    }
+
+    /// Wait (polling, with a deadline) until `cond` holds on what the test has seen.
+    pub fn wait(&self, limit: Duration, what: &str, cond: impl Fn(&Seen) -> bool) {
+        let ok = wait_until(limit, || cond(&self.seen.lock().unwrap()));
+        if !ok {
+            let s = self.seen.lock().unwrap();
+            let tele: Vec<String> = s
+                .telemetry
+                .values()
+                .flat_map(|t| &t.vehicles)
+                .map(|v| format!("{}:{:?}({})", v.agent, v.phase, v.reason))
+                .collect();
+            panic!(
+                "{what}: not within {limit:?}; telemetry {tele:?}; logs in {}",
+                self.dir.display()
+            );
+        }
+    }
+
+    pub fn operator(&self, action: OperatorAction) {
+        let cmd = OperatorCmd { seq: 1, action };
+        self.operator.put(self.keys.operator(), encode(&cmd)).wait().unwrap();
+    }
+
+    pub fn kill_agent(&mut self, i: usize) -> u64 {
+        self.agents[i] = None;
+        unix_ns()
+    }
+
+    /// Stop the fake firmware (SIGTERM: it flushes its recording) and read the recording.
+    pub fn stop_fake(&mut self) -> Vec<Rec> {
+        let mut f = self.fake.take().expect("fake firmware running");
+        unsafe {
+            libc::kill(f.id() as i32, libc::SIGTERM);
+        }
+        let ok = wait_until(Duration::from_secs(20), || f.try_wait().ok().flatten().is_some());
+        assert!(ok, "the fake firmware did not stop on SIGTERM");
+        read_recording(&self.dir.join("firmware.jsonl"))
+    }
+}
+
+/// `n` distinct free UDP ports (all held at once while they are chosen, so none repeats).
+pub fn free_udp_ports(n: usize) -> Vec<u16> {
+    let held: Vec<std::net::UdpSocket> = (0..n).map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap()).collect();
+    held.iter().map(|s| s.local_addr().unwrap().port()).collect()
+}
+
+/// The velocity setpoints of a vehicle port: (t_ns, world velocity).
+pub fn setpoints(rec: &[Rec], port: u16) -> Vec<(u64, [f32; 3], Vec<u8>)> {
+    rec.iter()
+        .filter_map(|r| match r {
+            Rec::Rx { t_ns, port: p, bytes, .. } if *p == port && bytes.first() == Some(&0x70) && bytes.get(1) == Some(&0x08) => {
+                let f = |i: usize| f32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+                Some((*t_ns, [f(2), f(6), f(10)], bytes.clone()))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+pub fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[k]
+}

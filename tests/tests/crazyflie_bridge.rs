@@ -1,0 +1,292 @@
+//! The radio bridge (`skein-crazyflie`) flies the pyramid in closed loop without hardware:
+//! router (default-deny ACL, one login per process) + fake Crazyflie firmware (Skein's
+//! quadrotor model behind CrazySim-style UDP links, mocap on Zenoh) + the real bridge +
+//! `skein-sensing` + five unchanged `skein-agent` processes. Two radios (3 + 2 vehicles),
+//! each with its own broadcast port.
+//!
+//! The mission: take-off through the high-level commander, formation flight to
+//! convergence, then agent 4 is killed (the bridge hands its vehicle to the high-level
+//! commander and lands it before the firmware's own watchdog acts), then the operator's
+//! e-stop. Afterwards the fake firmware's recording is checked byte by byte: setpoint
+//! layout, the frame rotation against the agents' own commands, setpoint rates per radio,
+//! the packed-pose broadcasts against the published mocap, the hand-over and the e-stop.
+
+mod cf_support;
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use cf_support::*;
+use skein_crazyflie::packets::{self, Uplink};
+use skein_protocol::{OperatorAction, RadioPhase};
+use skein_tests::*;
+
+const SCENARIO: &str = "
+duration_s = 300.0
+seed = 7
+[start]
+positions = [[1.0, 1.5, 0.0], [0.5, 1.5, 0.0], [0.0, 1.5, 0.0], [-0.5, 1.5, 0.0], [-1.0, 1.5, 0.0]]
+[vehicle]
+model = 'quadrotor'
+max_speed = 0.5
+radius = 0.1
+[sensing]
+source = 'vicon'
+frame = 'level'
+yaw = 'random'
+[mocap]
+rate_hz = 100.0
+noise_std = 0.0005
+rotation_noise_deg = 0.0
+latency_s = 0.004
+jitter_s = 0.001
+[avoidance]
+radius = 0.45
+activation = 0.55
+[clock]
+mode = 'realtime'
+rate_hz = 50.0
+[mission]
+takeoff_height = 0.7
+";
+
+const RADIOS: [&[u32]; 2] = [&[0, 1, 2], &[3, 4]];
+const PERIOD_NS: f64 = 1e9 / 50.0;
+
+fn packet(bytes: &[u8]) -> skein_crazyflie::crazyflie_link::Packet {
+    skein_crazyflie::crazyflie_link::Packet::from(bytes.to_vec())
+}
+
+#[test]
+fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
+    let _g = heavy();
+    let mut swarm = Swarm::start(
+        "cfbridge",
+        Layout {
+            radios: RADIOS.iter().map(|r| r.to_vec()).collect(),
+            scenario: SCENARIO.into(),
+            fake_args: Vec::new(),
+            rate_hz: 50.0,
+        },
+    );
+    let all: Vec<u32> = (0..5).collect();
+
+    // Take-off, then formation flight.
+    swarm.wait(Duration::from_secs(90), "every vehicle flying", |s| {
+        all.iter().all(|&a| s.phase(a) == Some(RadioPhase::Flying))
+    });
+    let flying_ns = unix_ns();
+    {
+        let s = swarm.seen.lock().unwrap();
+        for &a in &all {
+            let v = s.vehicle(a).unwrap();
+            assert!(v.link_up, "{v:?}");
+            assert!((v.vbat.unwrap() - 4.1).abs() < 1e-3, "pm.vbat from the log block: {v:?}");
+            assert!(v.latency_ms.is_some(), "the echo ping answers: {v:?}");
+            assert!(v.supervisor.is_some_and(|b| b & (1 << 4) != 0), "supervisor: is flying: {v:?}");
+        }
+    }
+    let points = PYRAMID;
+    swarm.wait(Duration::from_secs(120), "the pyramid converged (formation error < 1%)", |s| {
+        let Some(f) = &s.last_frame else { return false };
+        let pos: Vec<[f64; 3]> = (0..5)
+            .map(|i| {
+                f.bodies
+                    .iter()
+                    .find(|b| b.name == format!("cf{}", i + 1))
+                    .map_or([f64::NAN; 3], |b| b.position)
+            })
+            .collect();
+        skein_config::geometry::formation_error(&pos, &points) < 0.01
+    });
+    let converged_ns = unix_ns();
+    // Each vehicle's heading while it flies in formation (the rotation check below).
+    let yaw_at_convergence = swarm.seen.lock().unwrap().yaw.clone();
+
+    // Agent 4 dies: the bridge holds its vehicle, then lands it; the others fly on.
+    let killed_ns = swarm.kill_agent(4);
+    swarm.wait(Duration::from_secs(30), "vehicle 4 landed by the bridge", |s| {
+        s.phase(4) == Some(RadioPhase::Landed)
+    });
+    {
+        let s = swarm.seen.lock().unwrap();
+        assert_eq!(s.vehicle(4).unwrap().reason, "agent-silent");
+        assert_eq!(s.vehicle(4).unwrap().handovers, 1);
+        for a in 0..4 {
+            assert_eq!(s.phase(a), Some(RadioPhase::Flying), "vehicle {a} flies on");
+        }
+    }
+
+    // The operator's e-stop.
+    let estop_ns = unix_ns();
+    swarm.operator(OperatorAction::EmergencyStop);
+    swarm.wait(Duration::from_secs(20), "every vehicle stopped", |s| {
+        all.iter().all(|&a| s.phase(a) == Some(RadioPhase::Stopped))
+    });
+    {
+        let s = swarm.seen.lock().unwrap();
+        for t in s.telemetry.values() {
+            assert_eq!((t.dropped_malformed, t.dropped_invalid, t.unknown_agent, t.radio_errors), (0, 0, 0, 0), "{t:?}");
+            assert!(t.mocap_frames > 1000, "{t:?}");
+        }
+    }
+    let seen = std::mem::take(&mut *swarm.seen.lock().unwrap());
+    let rec = swarm.stop_fake();
+
+    // --- The recording ---------------------------------------------------------------
+    let events: Vec<(u64, usize, &str)> = rec
+        .iter()
+        .filter_map(|r| match r {
+            Rec::Event { t_ns, vehicle, event } => Some((*t_ns, *vehicle, event.as_str())),
+            _ => None,
+        })
+        .collect();
+    let has = |v: usize, e: &str| events.iter().any(|&(_, w, x)| w == v && x == e);
+    for v in 0..5 {
+        assert!(has(v, "takeoff"), "vehicle {v} took off through the high-level commander");
+        // The bridge acted before the firmware's supervisor ever had to.
+        assert!(!has(v, "level-out") && !has(v, "motor-cut"), "vehicle {v}: {events:?}");
+        assert!(!has(v, "setpoint-on-ground") && !has(v, "stop-in-air"), "vehicle {v}: {events:?}");
+        assert!(has(v, "estop"), "vehicle {v} got the e-stop");
+        // Until agent 4 dies nobody touches the ground. (After it, the others keep the
+        // formation relative to a vehicle on the floor: that is the formation law, and
+        // they may follow it down; the e-stop ends it.)
+        let crash = events.iter().any(|&(t, w, x)| w == v && x == "crash" && t < killed_ns);
+        assert!(!crash, "vehicle {v} touched the ground while flying: {events:?}");
+    }
+    assert!(has(4, "landed"), "vehicle 4 landed");
+    let crash4 = events.iter().any(|&(t, w, x)| w == 4 && x == "crash" && t < estop_ns);
+    assert!(!crash4, "the bridge's landing of vehicle 4 is no crash: {events:?}");
+
+    // Setpoints: exact layout, one per tick, rotated by the vehicle's heading.
+    let mut counts = BTreeMap::new();
+    for v in 0..5usize {
+        let sp = setpoints(&rec, swarm.ports[v]);
+        assert!(sp.len() > 100, "vehicle {v}: {} setpoints", sp.len());
+        for (_, _, b) in &sp {
+            assert_eq!(b.len(), 18, "header + type + 4 f32");
+            assert_eq!(&b[14..18], &[0, 0, 0, 0], "yaw rate 0");
+        }
+        // The rate: the median gap between setpoints is the bridge's tick.
+        let in_flight: Vec<u64> = sp.iter().map(|s| s.0).filter(|&t| t > flying_ns && t < killed_ns).collect();
+        let mut gaps: Vec<f64> = in_flight.windows(2).map(|w| (w[1] - w[0]) as f64).collect();
+        gaps.sort_by(f64::total_cmp);
+        let med = percentile(&gaps, 0.5);
+        assert!(med > 0.8 * PERIOD_NS && med < 1.25 * PERIOD_NS, "vehicle {v}: median gap {med} ns");
+        counts.insert(v, in_flight.len());
+
+        // The frame rotation: back in the agent's frame with the vehicle's mocap heading,
+        // every setpoint is one of the commands agent v sent just before.
+        let yaw = yaw_at_convergence[&format!("cf{}", v + 1)];
+        let cmds: Vec<(u64, [f64; 3])> = seen.cmds.iter().filter(|(_, c)| c.agent == v as u32).map(|(t, c)| (*t, c.vel)).collect();
+        let (s, c) = (-yaw).sin_cos();
+        let mut checked = 0;
+        for (t, w, _) in sp.iter().filter(|s| s.0 > flying_ns && s.0 < converged_ns) {
+            let w = w.map(f64::from);
+            let a = [c * w[0] - s * w[1], s * w[0] + c * w[1], w[2]];
+            let found = cmds
+                .iter()
+                .filter(|(tc, _)| *tc <= *t + 20_000_000 && *tc + 1_000_000_000 > *t)
+                .any(|(_, u)| (0..3).all(|k| (u[k] - a[k]).abs() < 2e-3));
+            assert!(found, "vehicle {v}: setpoint {w:?} (agent frame {a:?}) is no command of agent {v}");
+            checked += 1;
+        }
+        assert!(checked > 50, "vehicle {v}: {checked} setpoints checked");
+        // Not trivially true: the heading differs from vehicle to vehicle (yaw = random).
+    }
+    let yaws: Vec<f64> = (1..=5).map(|i| yaw_at_convergence[&format!("cf{i}")]).collect();
+    assert!(yaws.windows(2).all(|w| (w[0] - w[1]).abs() > 0.05), "distinct headings {yaws:?}");
+    // Vehicles of one radio get their setpoints in the same ticks.
+    for r in RADIOS {
+        let c: Vec<usize> = r.iter().map(|&a| counts[&(a as usize)]).collect();
+        let (lo, hi) = (c.iter().min().unwrap(), c.iter().max().unwrap());
+        assert!(hi - lo <= 3, "radio {r:?}: setpoint counts {c:?}");
+    }
+
+    // Poses go out only as packed broadcasts, never unicast.
+    for v in 0..5 {
+        let unicast_pose = rec.iter().any(|r| matches!(r, Rec::Rx { port, bytes, .. } if *port == swarm.ports[v] && bytes.first() == Some(&0x61) && bytes.get(1).is_some_and(|&b| b == 9 || b == 8)));
+        assert!(!unicast_pose, "vehicle {v} got a pose by unicast");
+    }
+    // The packed layout, per radio: radio 0 (ids 1, 2, 3) two packets a frame, radio 1
+    // (ids 4, 5 here as its ids 1, 2) one; every position is a published mocap position.
+    let mut recent: Vec<Vec<Option<[f64; 3]>>> = Vec::new();
+    let mut per_radio = [0usize; 2];
+    // Frames published while each radio was broadcasting (its first to its last packet).
+    let mut frames_seen = 0usize;
+    let mut span = [(0usize, 0usize); 2];
+    for r in &rec {
+        match r {
+            Rec::Mocap { pos, .. } => {
+                frames_seen += 1;
+                recent.push(pos.clone());
+                if recent.len() > 20 {
+                    recent.remove(0);
+                }
+            }
+            Rec::Rx { port, vehicle: None, bytes, .. } if bytes.get(1) == Some(&packets::TYPE_EXT_POSE_PACKED) => {
+                let radio = swarm.broadcast.iter().position(|p| p == port).expect("a broadcast port");
+                if per_radio[radio] == 0 {
+                    span[radio].0 = frames_seen;
+                }
+                span[radio].1 = frames_seen;
+                per_radio[radio] += 1;
+                let Uplink::PackedPoses(items) = packets::decode(&packet(bytes)) else {
+                    panic!("not a packed pose: {bytes:02x?}")
+                };
+                assert_eq!(bytes[0], 0x61, "port 6, channel 1");
+                assert!(items.len() <= 2 && bytes.len() == 2 + 11 * items.len());
+                for it in &items {
+                    assert!(
+                        (1..=RADIOS[radio].len()).contains(&(it.id as usize)),
+                        "radio {radio} carries only its own vehicles: {it:?}"
+                    );
+                    let agent = RADIOS[radio][it.id as usize - 1] as usize;
+                    let matched = recent.iter().any(|f| {
+                        f[agent].is_some_and(|p| (0..3).all(|k| (p[k] - it.pos_m[k]).abs() <= 0.0005 + 1e-9))
+                    });
+                    assert!(matched, "radio {radio}: item {it:?} matches no published pose of agent {agent}");
+                }
+            }
+            _ => {}
+        }
+    }
+    // Each radio: one broadcast round per frame (2 packets for 3 vehicles, 1 for 2), give
+    // or take the frames around its first and last packet.
+    let frames = [span[0].1 - span[0].0 + 1, span[1].1 - span[1].0 + 1];
+    assert!(frames[0] > 1000, "{frames:?}");
+    assert!(per_radio[0].abs_diff(2 * frames[0]) <= 10, "radio 0: {} packets for {} frames", per_radio[0], frames[0]);
+    assert!(per_radio[1].abs_diff(frames[1]) <= 5, "radio 1: {} packets for {} frames", per_radio[1], frames[1]);
+
+    // The hand-over of vehicle 4, in order on its link: setpoints, notify-stop + go-to
+    // (the high-level commander holds), then notify-stop + land, then motors off.
+    let v4: Vec<Uplink> = rec
+        .iter()
+        .filter_map(|r| match r {
+            Rec::Rx { port, bytes, t_ns, .. } if *port == swarm.ports[4] && *t_ns > killed_ns && bytes.len() > 1 => {
+                let u = packets::decode(&packet(bytes));
+                (!matches!(u, Uplink::Other)).then_some(u)
+            }
+            _ => None,
+        })
+        .collect();
+    let first_stop = v4.iter().position(|u| matches!(u, Uplink::NotifySetpointStop { .. })).expect("notify-stop");
+    assert_eq!(v4[first_stop], Uplink::NotifySetpointStop { remain_valid_ms: 0 });
+    assert!(matches!(v4[first_stop + 1], Uplink::GoTo { relative: false, .. }), "{:?}", &v4[first_stop..]);
+    let after = &v4[first_stop + 2..];
+    assert!(!after.iter().any(|u| matches!(u, Uplink::VelocityWorld { .. })), "no setpoint after the hand-over");
+    let land = after.iter().position(|u| matches!(u, Uplink::Land { .. })).expect("land");
+    assert_eq!(after[land - 1], Uplink::NotifySetpointStop { remain_valid_ms: 0 });
+    assert!(matches!(after[land], Uplink::Land { height, .. } if height == 0.0));
+    assert!(after[land..].contains(&Uplink::Stop), "motors off after landing");
+
+    // The e-stop: broadcast on both channels, and to every vehicle by unicast.
+    for (r, port) in swarm.broadcast.iter().enumerate() {
+        let n = rec.iter().filter(|x| matches!(x, Rec::Rx { port: p, bytes, t_ns, .. } if p == port && bytes[..] == [0x61, 0x03] && *t_ns > estop_ns)).count();
+        assert_eq!(n, 1, "radio {r}: one broadcast e-stop");
+    }
+    for v in 0..5 {
+        let n = rec.iter().filter(|x| matches!(x, Rec::Rx { port, bytes, t_ns, .. } if *port == swarm.ports[v] && bytes[..] == [0x91, 0x03] && *t_ns > estop_ns)).count();
+        assert_eq!(n, 1, "vehicle {v}: one supervisor e-stop");
+    }
+}
