@@ -38,7 +38,10 @@ use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 
 #[derive(Parser, Debug)]
-#[command(name = "skein-fake-crazyflie", about = "Fake Crazyflie firmware over UDP, with mocap (test support)")]
+#[command(
+    name = "skein-fake-crazyflie",
+    about = "Fake Crazyflie firmware over UDP, with mocap (test support)"
+)]
 struct Args {
     /// Scenario (TOML): vehicles, start, yaws, [mocap] (body names, rate, noise, latency).
     #[arg(long)]
@@ -67,7 +70,10 @@ struct Args {
 }
 
 fn unix_ns() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
 }
 
 fn hex(b: &[u8]) -> String {
@@ -136,7 +142,8 @@ fn parse_toggle(s: &str) -> anyhow::Result<(usize, f64, f64)> {
 }
 
 async fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = skein_sim::load_scenario(&args.scenario, None, Some("realtime")).map_err(|e| anyhow!("{e}"))?;
+    let scenario =
+        skein_sim::load_scenario(&args.scenario, None, Some("realtime")).map_err(|e| anyhow!("{e}"))?;
     let mut world = FakeWorld::new(&scenario, args.freeze)?;
     let n = world.n();
     if args.ports.len() != n {
@@ -163,11 +170,24 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let (tx, mut rx) = mpsc::unbounded_channel::<Rx>();
     let shared: Vec<Arc<Mutex<Shared>>> = (0..n).map(|_| Arc::default()).collect();
     for (i, &port) in args.ports.iter().enumerate() {
-        let sock = UdpSocket::bind(("127.0.0.1", port)).await.map_err(|e| anyhow!("vehicle {i}: port {port}: {e}"))?;
-        tokio::spawn(vehicle_socket(i, port, sock, start, args.vbat, shared[i].clone(), tx.clone(), rec.clone()));
+        let sock = UdpSocket::bind(("127.0.0.1", port))
+            .await
+            .map_err(|e| anyhow!("vehicle {i}: port {port}: {e}"))?;
+        tokio::spawn(vehicle_socket(
+            i,
+            port,
+            sock,
+            start,
+            args.vbat,
+            shared[i].clone(),
+            tx.clone(),
+            rec.clone(),
+        ));
     }
     for &port in &args.broadcast {
-        let sock = UdpSocket::bind(("127.0.0.1", port)).await.map_err(|e| anyhow!("broadcast port {port}: {e}"))?;
+        let sock = UdpSocket::bind(("127.0.0.1", port))
+            .await
+            .map_err(|e| anyhow!("broadcast port {port}: {e}"))?;
         tokio::spawn(broadcast_socket(port, sock, tx.clone(), rec.clone()));
     }
     drop(tx);
@@ -176,7 +196,10 @@ async fn run(args: Args) -> anyhow::Result<()> {
     let mut vicon = skein_sim::mocap::FakeVicon::new(&scenario.mocap, n, scenario.seed);
     let h = 1.0 / scenario.vehicle.substep_hz;
     let mut sim_t = 0.0;
-    vicon.capture(0.0, &world.vehicles.iter().map(|f| f.v.clone()).collect::<Vec<_>>());
+    vicon.capture(
+        0.0,
+        &world.vehicles.iter().map(|f| f.v.clone()).collect::<Vec<_>>(),
+    );
     let mut tick = tokio::time::interval(Duration::from_millis(1));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut flush = tokio::time::interval(Duration::from_millis(200));
@@ -235,14 +258,22 @@ async fn run(args: Args) -> anyhow::Result<()> {
             let pos: Vec<serde_json::Value> = f
                 .bodies
                 .iter()
-                .map(|b| if b.occluded { serde_json::Value::Null } else { json!(b.position) })
+                .map(|b| {
+                    if b.occluded {
+                        serde_json::Value::Null
+                    } else {
+                        json!(b.position)
+                    }
+                })
                 .collect();
             // Recorded before it goes out, so nothing it causes can be recorded before it.
             let t = unix_ns();
             rec.line(json!({"t_ns": t, "kind": "mocap", "frame": f.frame_number, "pos": pos}));
             if let Some((body, _, _)) = toggle {
                 let on = f.bodies.get(body).is_some_and(|_| toggled);
-                rec.line(json!({"t_ns": t, "kind": "toggle", "body": body, "on": on, "frame": f.frame_number}));
+                rec.line(
+                    json!({"t_ns": t, "kind": "toggle", "body": body, "on": on, "frame": f.frame_number}),
+                );
             }
             let _ = frames.put(encode(&f)).await;
         }
@@ -287,7 +318,9 @@ async fn vehicle_socket(
                 continue;
             }
         };
-        rec.line(json!({"t_ns": unix_ns(), "kind": "rx", "port": port, "vehicle": i, "bytes": hex(&buf[..n])}));
+        rec.line(
+            json!({"t_ns": unix_ns(), "kind": "rx", "port": port, "vehicle": i, "bytes": hex(&buf[..n])}),
+        );
         if n == 0 {
             continue;
         }
@@ -306,7 +339,10 @@ async fn vehicle_socket(
         }
         let uplink = packets::decode(&pk);
         if !matches!(uplink, Uplink::Other) {
-            let _ = tx.send(Rx { vehicle: Some(i), uplink });
+            let _ = tx.send(Rx {
+                vehicle: Some(i),
+                uplink,
+            });
         }
     }
 }
@@ -314,14 +350,21 @@ async fn vehicle_socket(
 async fn broadcast_socket(port: u16, sock: UdpSocket, tx: mpsc::UnboundedSender<Rx>, rec: Recorder) {
     let mut buf = [0u8; 256];
     loop {
-        let Ok((n, _)) = sock.recv_from(&mut buf).await else { continue };
-        rec.line(json!({"t_ns": unix_ns(), "kind": "rx", "port": port, "vehicle": null, "bytes": hex(&buf[..n])}));
+        let Ok((n, _)) = sock.recv_from(&mut buf).await else {
+            continue;
+        };
+        rec.line(
+            json!({"t_ns": unix_ns(), "kind": "rx", "port": port, "vehicle": null, "bytes": hex(&buf[..n])}),
+        );
         if n == 0 {
             continue;
         }
         let uplink = packets::decode(&Packet::from(buf[..n].to_vec()));
         if matches!(uplink, Uplink::EmergencyStop | Uplink::PackedPoses(_)) {
-            let _ = tx.send(Rx { vehicle: None, uplink });
+            let _ = tx.send(Rx {
+                vehicle: None,
+                uplink,
+            });
         }
     }
 }

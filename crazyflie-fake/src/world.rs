@@ -16,7 +16,7 @@
 use skein_config::scenario::Mission;
 use skein_config::Scenario;
 use skein_crazyflie::packets::Uplink;
-use skein_sim::firmware::{FlightMode, Firmware};
+use skein_sim::firmware::{Firmware, FlightMode};
 use skein_sim::vehicle::{Env, Vehicle};
 
 use crate::protocol::{SUP_CAN_FLY, SUP_IS_CRASHED, SUP_IS_FLYING, SUP_IS_LOCKED};
@@ -81,7 +81,8 @@ impl FakeWorld {
             .vehicles()
             .iter()
             .map(|v| FakeVehicle {
-                fw: Firmware::new(0.5, 2.0, false, v.pos).with_kind(skein_config::scenario::FirmwareKind::Crazyflie),
+                fw: Firmware::new(0.5, 2.0, false, v.pos)
+                    .with_kind(skein_config::scenario::FirmwareKind::Crazyflie),
                 v: v.clone(),
                 mission: scenario.mission.clone(),
                 locked: false,
@@ -100,7 +101,9 @@ impl FakeWorld {
     /// An uplink packet for vehicle `i` at time `t_s`.
     pub fn apply(&mut self, i: usize, u: &Uplink, t_s: f64) -> Vec<FwEvent> {
         let mut ev = Vec::new();
-        let Some(fv) = self.vehicles.get_mut(i) else { return ev };
+        let Some(fv) = self.vehicles.get_mut(i) else {
+            return ev;
+        };
         if fv.locked {
             return ev;
         }

@@ -171,7 +171,11 @@ pub fn parse_uri(uri: &str) -> Result<LinkUri, ConfigError> {
     if let Some(rest) = uri.strip_prefix("radio://") {
         let path = rest.split('?').next().unwrap_or("");
         let parts: Vec<&str> = path.split('/').collect();
-        let bad = || err(format!("{uri:?}: expected radio://N/CHANNEL/RATE/ADDRESS (address: 10 hex digits)"));
+        let bad = || {
+            err(format!(
+                "{uri:?}: expected radio://N/CHANNEL/RATE/ADDRESS (address: 10 hex digits)"
+            ))
+        };
         if parts.len() != 4 {
             return bad();
         }
@@ -216,20 +220,26 @@ fn parse_broadcast(s: &str) -> Result<Broadcast, ConfigError> {
     }
     match parse_uri(s)? {
         LinkUri::Udp(a) => Ok(Broadcast::Udp(vec![a])),
-        _ => err(format!("broadcast {s:?}: expected radio://N/CHANNEL or udp://IP:PORT")),
+        _ => err(format!(
+            "broadcast {s:?}: expected radio://N/CHANNEL or udp://IP:PORT"
+        )),
     }
 }
 
 impl BridgeConfig {
     pub fn load(path: &std::path::Path) -> Result<BridgeConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError(format!("{}: {e}", path.display())))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| ConfigError(format!("{}: {e}", path.display())))?;
         BridgeConfig::parse(&text).map_err(|e| ConfigError(format!("{}: {e}", path.display())))
     }
 
     pub fn parse(text: &str) -> Result<BridgeConfig, ConfigError> {
         let raw: Raw = toml::from_str(text).map_err(|e| ConfigError(e.to_string()))?;
         if !(raw.rate_hz.is_finite() && (10.0..=500.0).contains(&raw.rate_hz)) {
-            return err(format!("rate_hz = {}: must be 10..=500 (the firmware levels out after 0.5 s without a setpoint)", raw.rate_hz));
+            return err(format!(
+                "rate_hz = {}: must be 10..=500 (the firmware levels out after 0.5 s without a setpoint)",
+                raw.rate_hz
+            ));
         }
         if !(10..=2550).contains(&raw.battery_period_ms) {
             return err("battery_period_ms must be 10..=2550 (the firmware's log periods)");
@@ -259,9 +269,13 @@ impl BridgeConfig {
             hold_after_s: s.hold_after_s.unwrap_or(d.hold_after_s),
             land_after_s: s.land_after_s.unwrap_or(d.land_after_s),
         };
-        limits.check().map_err(|e| ConfigError(format!("[safety]: {e}")))?;
+        limits
+            .check()
+            .map_err(|e| ConfigError(format!("[safety]: {e}")))?;
         if 1.0 / raw.rate_hz >= limits.hold_after_s {
-            return err("rate_hz is too low for the command watchdog: one tick must be shorter than hold_after_s");
+            return err(
+                "rate_hz is too low for the command watchdog: one tick must be shorter than hold_after_s",
+            );
         }
         if flight.takeoff_height > limits.fence_max[2] {
             return err("flight.takeoff_height is above the geofence");
@@ -281,7 +295,8 @@ impl BridgeConfig {
                     return err(format!("agent {} is assigned twice", rv.agent));
                 }
                 agents.push(rv.agent);
-                let uri = parse_uri(&rv.uri).map_err(|e| ConfigError(format!("radio {r}, agent {}: {e}", rv.agent)))?;
+                let uri = parse_uri(&rv.uri)
+                    .map_err(|e| ConfigError(format!("radio {r}, agent {}: {e}", rv.agent)))?;
                 let pose_id = match (&uri, rv.pose_id) {
                     (_, Some(id)) => id,
                     (LinkUri::Radio { address, .. }, None) => address[4],
@@ -309,7 +324,11 @@ impl BridgeConfig {
                     for s in &list {
                         match parse_broadcast(s)? {
                             Broadcast::Udp(a) => addrs.extend(a),
-                            _ => return err(format!("radio {r}: a list of broadcasts must be udp:// addresses")),
+                            _ => {
+                                return err(format!(
+                                    "radio {r}: a list of broadcasts must be udp:// addresses"
+                                ))
+                            }
                         }
                     }
                     Broadcast::Udp(addrs)
@@ -331,9 +350,9 @@ impl BridgeConfig {
 fn default_broadcast(r: usize, vehicles: &[VehicleConfig]) -> Result<Broadcast, ConfigError> {
     match &vehicles[0].uri {
         LinkUri::Radio { nth, channel, .. } => {
-            let same = vehicles
-                .iter()
-                .all(|v| matches!(v.uri, LinkUri::Radio { nth: n, channel: c, .. } if n == *nth && c == *channel));
+            let same = vehicles.iter().all(
+                |v| matches!(v.uri, LinkUri::Radio { nth: n, channel: c, .. } if n == *nth && c == *channel),
+            );
             if !same {
                 return err(format!(
                     "radio {r}: its vehicles are on different radios or channels; give `broadcast` or split the radio"
@@ -394,7 +413,10 @@ pose_id = 3
         assert_eq!(r0.vehicles[0].spec.body, "cf1");
         assert_eq!(r0.vehicles[1].spec.body, "drone-b");
         assert!(matches!(&r0.vehicles[1].uri, LinkUri::Radio { address, .. } if address[0] == 0xE7));
-        assert_eq!(c.radios[1].broadcast, Broadcast::Udp(vec!["127.0.0.1:19849".parse().unwrap()]));
+        assert_eq!(
+            c.radios[1].broadcast,
+            Broadcast::Udp(vec!["127.0.0.1:19849".parse().unwrap()])
+        );
         assert_eq!(c.radios[1].vehicles[0].spec.pose_id, 3);
         assert_eq!(c.limits.fence_min, [-2.0, -2.0, -0.05]);
         assert_eq!(c.limits.fence_max, Limits::default().fence_max);
@@ -409,7 +431,10 @@ pose_id = 3
         .unwrap();
         assert_eq!(
             c.radios[0].broadcast,
-            Broadcast::Udp(vec!["127.0.0.1:19850".parse().unwrap(), "127.0.0.1:19851".parse().unwrap()])
+            Broadcast::Udp(vec![
+                "127.0.0.1:19850".parse().unwrap(),
+                "127.0.0.1:19851".parse().unwrap()
+            ])
         );
     }
 
@@ -420,13 +445,31 @@ pose_id = 3
             (String::new(), "no [[radio]]"),
             (format!("rate_hz = 1.0\n{v}"), "rate_hz"),
             (format!("[safety]\nhold_after_s = 0.6\n{v}"), "0.5 s"),
-            (format!("{v}[[radio.vehicle]]\nagent=0\nuri='udp://127.0.0.1:2'\npose_id=2\n"), "assigned twice"),
-            ("[[radio]]\n[[radio.vehicle]]\nagent=0\nuri='udp://127.0.0.1:1'\n".into(), "pose_id is needed"),
-            ("[[radio]]\n[[radio.vehicle]]\nagent=0\nuri='radio://0/80/2M/E7E7'\n".into(), "10 hex digits"),
-            ("[[radio]]\n[[radio.vehicle]]\nagent=0\nuri='tcp://x'\n".into(), "expected a radio://"),
-            (format!("{v}[[radio.vehicle]]\nagent=1\nuri='udp://127.0.0.1:2'\npose_id=1\n"), ""),
+            (
+                format!("{v}[[radio.vehicle]]\nagent=0\nuri='udp://127.0.0.1:2'\npose_id=2\n"),
+                "assigned twice",
+            ),
+            (
+                "[[radio]]\n[[radio.vehicle]]\nagent=0\nuri='udp://127.0.0.1:1'\n".into(),
+                "pose_id is needed",
+            ),
+            (
+                "[[radio]]\n[[radio.vehicle]]\nagent=0\nuri='radio://0/80/2M/E7E7'\n".into(),
+                "10 hex digits",
+            ),
+            (
+                "[[radio]]\n[[radio.vehicle]]\nagent=0\nuri='tcp://x'\n".into(),
+                "expected a radio://",
+            ),
+            (
+                format!("{v}[[radio.vehicle]]\nagent=1\nuri='udp://127.0.0.1:2'\npose_id=1\n"),
+                "",
+            ),
             (format!("bogus = 1\n{v}"), "unknown field"),
-            (format!("[flight]\ntakeoff_height = 2.0\n{v}"), "above the geofence"),
+            (
+                format!("[flight]\ntakeoff_height = 2.0\n{v}"),
+                "above the geofence",
+            ),
         ] {
             match BridgeConfig::parse(&text) {
                 Err(e) => assert!(e.to_string().contains(needle), "{text:?}: {e}"),

@@ -115,11 +115,7 @@ impl Cmd {
     pub fn packets(&self) -> Vec<Packet> {
         match *self {
             Cmd::Velocity(v) => vec![packets::velocity_world(v.map(f64::from), 0.0)],
-            Cmd::HandOver {
-                pos,
-                yaw,
-                duration_s,
-            } => vec![
+            Cmd::HandOver { pos, yaw, duration_s } => vec![
                 packets::notify_setpoint_stop(NOTIFY_REMAIN_VALID_MS),
                 packets::hl_go_to(pos, yaw, duration_s),
             ],
@@ -309,7 +305,10 @@ impl RadioCore {
     }
 
     pub fn phase(&self, agent: u32) -> Option<RadioPhase> {
-        self.vehicles.iter().find(|v| v.spec.agent == agent).map(|v| v.phase)
+        self.vehicles
+            .iter()
+            .find(|v| v.spec.agent == agent)
+            .map(|v| v.phase)
     }
 
     /// Every vehicle is on the ground (landed, stopped, or never took off).
@@ -358,7 +357,8 @@ impl RadioCore {
             if b.occluded {
                 continue;
             }
-            let Some(yaw) = frame::yaw_of(b.quaternion).filter(|_| b.position.iter().all(|x| x.is_finite())) else {
+            let Some(yaw) = frame::yaw_of(b.quaternion).filter(|_| b.position.iter().all(|x| x.is_finite()))
+            else {
                 self.bad_poses += 1;
                 continue;
             };
@@ -477,10 +477,18 @@ impl RadioCore {
         let mut out = Vec::new();
         let flight = self.flight.clone();
         let all_waiting = self.vehicles.iter().all(|v| v.phase == RadioPhase::Waiting);
-        if all_waiting && flight.auto_takeoff && self.vehicles.iter().all(|v| not_ready(v, t, &self.limits).is_none()) {
+        if all_waiting
+            && flight.auto_takeoff
+            && self
+                .vehicles
+                .iter()
+                .all(|v| not_ready(v, t, &self.limits).is_none())
+        {
             for v in &mut self.vehicles {
                 // The envelope starts now; the watchdog clock is the bridge's during take-off.
-                v.env = Some(Envelope::new(self.limits.clone(), t).expect("limits were checked in RadioCore::new"));
+                v.env = Some(
+                    Envelope::new(self.limits.clone(), t).expect("limits were checked in RadioCore::new"),
+                );
                 if let (Some(e), Some(b)) = (&mut v.env, v.vbat) {
                     e.battery(t, b);
                 }
@@ -509,13 +517,14 @@ impl RadioCore {
                         Action::EmergencyStop(r) => stop(v, r, t, &mut out),
                         _ => {
                             let elapsed = t - v.since;
-                            let at_height = v
-                                .pose
-                                .is_some_and(|p| (p.pos[2] - flight.takeoff_height).abs() <= flight.takeoff_tolerance_m);
+                            let at_height = v.pose.is_some_and(|p| {
+                                (p.pos[2] - flight.takeoff_height).abs() <= flight.takeoff_tolerance_m
+                            });
                             if elapsed >= flight.takeoff_duration_s && at_height {
                                 // Handed to the agent: from now on its commands feed the
                                 // watchdog, starting with a clean clock.
-                                let mut fresh = Envelope::new(self.limits.clone(), t).expect("limits checked");
+                                let mut fresh =
+                                    Envelope::new(self.limits.clone(), t).expect("limits checked");
                                 if let Some(p) = v.pose {
                                     fresh.pose(p.t, p.pos);
                                 }
@@ -767,8 +776,13 @@ mod tests {
         let out = s.step(&[0, 1], [0.3, 0.0, 0.1]);
         assert_eq!(out.len(), 2, "one setpoint per vehicle per tick: {out:?}");
         // Facing world +y, agent x is world y.
-        let Cmd::Velocity(v0) = out[0].1 else { panic!("{out:?}") };
-        assert!(v0[0].abs() < 1e-7 && (v0[1] - 0.3).abs() < 1e-7 && v0[2] == 0.1, "{v0:?}");
+        let Cmd::Velocity(v0) = out[0].1 else {
+            panic!("{out:?}")
+        };
+        assert!(
+            v0[0].abs() < 1e-7 && (v0[1] - 0.3).abs() < 1e-7 && v0[2] == 0.1,
+            "{v0:?}"
+        );
         // The exact bytes: port 7 channel 0, type 8, the rotated f32s, yaw rate 0.
         let w = frame::agent_to_world([0.3, 0.0, 0.1], -0.7).unwrap();
         let mut want = vec![0x70, 0x08];
@@ -831,7 +845,11 @@ mod tests {
                     Cmd::HandOver { pos, yaw, .. } => {
                         handover = Some(s.t);
                         let pk = c.packets();
-                        assert_eq!(bytes(&pk[0]), vec![0x71, 0x00, 0, 0, 0, 0], "notify stop, valid 0 ms");
+                        assert_eq!(
+                            bytes(&pk[0]),
+                            vec![0x71, 0x00, 0, 0, 0, 0],
+                            "notify stop, valid 0 ms"
+                        );
                         assert_eq!(bytes(&pk[1]), bytes(&packets::hl_go_to(pos, yaw, 0.5)));
                         assert_eq!(pos, [0.0, 0.0, 0.7]);
                     }
@@ -849,7 +867,11 @@ mod tests {
         let l = landed.expect("landed") - t0;
         assert!(h > 0.25 && h < 0.5, "hand-over at +{h} s");
         assert!(l > 1.5 && l < 2.0, "land at +{l} s");
-        assert_eq!(s.core.phase(1), Some(RadioPhase::Flying), "the other vehicle flies on");
+        assert_eq!(
+            s.core.phase(1),
+            Some(RadioPhase::Flying),
+            "the other vehicle flies on"
+        );
         assert_eq!(s.core.report(s.t)[0].reason, "agent-silent");
         assert_eq!(s.core.report(s.t)[0].handovers, 1);
     }
@@ -901,7 +923,10 @@ mod tests {
         s.core.on_battery(0, 3.65, t0);
         let mut land_at = None;
         while s.t < t0 + 2.0 && land_at.is_none() {
-            if s.step(&[0], [0.0; 3]).iter().any(|(_, c)| matches!(c, Cmd::Land { .. })) {
+            if s.step(&[0], [0.0; 3])
+                .iter()
+                .any(|(_, c)| matches!(c, Cmd::Land { .. }))
+            {
                 land_at = Some(s.t - t0);
             }
         }
@@ -928,7 +953,9 @@ mod tests {
         s.airborne();
         let (out, bc) = s.core.estop_all(s.t);
         assert_eq!(out.len(), 3);
-        assert!(out.iter().all(|(_, c)| bytes(&c.packets()[0]) == vec![0x91, 0x03]));
+        assert!(out
+            .iter()
+            .all(|(_, c)| bytes(&c.packets()[0]) == vec![0x91, 0x03]));
         assert_eq!(bytes(&bc), vec![0x61, 0x03]);
         assert!(s.step(&[0, 1, 2], [0.3, 0.0, 0.0]).is_empty(), "latched");
         assert!(s.core.all_down());
@@ -967,7 +994,10 @@ mod tests {
         assert_eq!(out.len(), 2);
         assert!(matches!(out[0].1, Cmd::Land { duration_s } if (duration_s - 0.7 / 0.3).abs() < 1e-5));
         for _ in 0..40 {
-            assert!(s.step(&[0, 1], [0.3, 0.0, 0.0]).is_empty(), "no setpoints while landing");
+            assert!(
+                s.step(&[0, 1], [0.3, 0.0, 0.0]).is_empty(),
+                "no setpoints while landing"
+            );
         }
         // On the floor before the landing's time is up: not yet (the mocap may be a few
         // centimetres off, and motors off in the air is a drop).
@@ -979,7 +1009,9 @@ mod tests {
         s.z = 0.0;
         let out = s.step(&[0, 1], [0.0; 3]);
         assert_eq!(out.len(), 2);
-        assert!(out.iter().all(|(_, c)| bytes(&c.packets()[0]) == vec![0x80, 0x03, 0x00]));
+        assert!(out
+            .iter()
+            .all(|(_, c)| bytes(&c.packets()[0]) == vec![0x80, 0x03, 0x00]));
         assert!(s.core.all_down());
         assert_eq!(s.core.report(s.t)[0].reason, "operator-land");
     }
@@ -991,7 +1023,10 @@ mod tests {
         s.core.link_down(1, s.t);
         assert_eq!(s.core.phase(1), Some(RadioPhase::Landing));
         let out = s.step(&[0, 1], [0.0; 3]);
-        assert!(out.iter().all(|(a, _)| *a == 0), "nothing for the vehicle without a link");
+        assert!(
+            out.iter().all(|(a, _)| *a == 0),
+            "nothing for the vehicle without a link"
+        );
         let out = s.core.link_up(1, s.t);
         assert!(matches!(out[..], [(1, Cmd::Land { .. })]), "{out:?}");
         assert!(s.core.link_up(1, s.t).is_empty(), "once");
@@ -1001,7 +1036,10 @@ mod tests {
     #[test]
     fn bad_commands_and_configurations_are_refused() {
         let mut core = RadioCore::new(specs(2), Limits::default(), Flight::default()).unwrap();
-        assert_eq!(core.on_command(&cmd(7, [0.0; 3], 0), 0.0), Err(CommandError::UnknownAgent(7)));
+        assert_eq!(
+            core.on_command(&cmd(7, [0.0; 3], 0), 0.0),
+            Err(CommandError::UnknownAgent(7))
+        );
         assert_eq!(
             core.on_command(&cmd(1, [f64::NAN, 0.0, 0.0], 0), 0.0),
             Err(CommandError::NotFinite(1))

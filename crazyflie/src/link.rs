@@ -15,7 +15,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crazyflie_link::crazyradio::{Channel, SharedCrazyradio};
-use crazyflie_link::{Connection, ConnectionStatus, ConnectionTrait, LinkContext, Packet, RadioLinkStatistics};
+use crazyflie_link::{
+    Connection, ConnectionStatus, ConnectionTrait, LinkContext, Packet, RadioLinkStatistics,
+};
 use tokio::net::UdpSocket;
 use tokio::sync::Notify;
 
@@ -83,7 +85,10 @@ impl ConnectionTrait for UdpLink {
             }
             notified.await;
         }
-        self.close_reason.lock().unwrap_or_else(|e| e.into_inner()).clone()
+        self.close_reason
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
     async fn close(&self) {
@@ -95,7 +100,12 @@ impl ConnectionTrait for UdpLink {
 
     async fn status(&self) -> ConnectionStatus {
         if self.closed.load(Ordering::SeqCst) {
-            ConnectionStatus::Disconnected(self.close_reason.lock().unwrap_or_else(|e| e.into_inner()).clone())
+            ConnectionStatus::Disconnected(
+                self.close_reason
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .clone(),
+            )
         } else {
             ConnectionStatus::Connected
         }

@@ -64,7 +64,10 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let node = BridgeNode { config, bus: args.bus };
+    let node = BridgeNode {
+        config,
+        bus: args.bus,
+    };
     match rt.block_on(node.run()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -59,9 +59,23 @@ enum Event {
     Cmd(u32, Vec<u8>, Instant),
     Mocap(Vec<u8>, Instant),
     Operator(Vec<u8>),
-    Battery { radio: usize, agent: u32, vbat: f64, at: Instant },
-    Link { radio: usize, agent: u32, up: bool, at: Instant },
-    Stats { radio: usize, agent: u32, stats: LinkStats },
+    Battery {
+        radio: usize,
+        agent: u32,
+        vbat: f64,
+        at: Instant,
+    },
+    Link {
+        radio: usize,
+        agent: u32,
+        up: bool,
+        at: Instant,
+    },
+    Stats {
+        radio: usize,
+        agent: u32,
+        stats: LinkStats,
+    },
 }
 
 #[derive(Default)]
@@ -146,7 +160,11 @@ impl BridgeNode {
                     session
                         .declare_subscriber(keys.cmd_vel(agent))
                         .callback(move |s| {
-                            let _ = t.send(Event::Cmd(agent, s.payload().to_bytes().into_owned(), Instant::now()));
+                            let _ = t.send(Event::Cmd(
+                                agent,
+                                s.payload().to_bytes().into_owned(),
+                                Instant::now(),
+                            ));
                         })
                         .await
                         .map_err(|e| anyhow!("subscribe to agent {agent}'s commands: {e}"))?,
@@ -352,7 +370,8 @@ pub async fn send_cmd(cf: &Crazyflie, c: Cmd) -> crazyflie_lib::Result<()> {
         Cmd::Velocity(v) => cf.commander.setpoint_velocity_world(v[0], v[1], v[2], 0.0).await,
         Cmd::HandOver { pos, yaw, duration_s } => {
             cf.commander.notify_setpoint_stop(NOTIFY_REMAIN_VALID_MS).await?;
-            hl.go_to(pos[0], pos[1], pos[2], yaw, duration_s, false, false, None).await
+            hl.go_to(pos[0], pos[1], pos[2], yaw, duration_s, false, false, None)
+                .await
         }
         Cmd::TakeOff { height, duration_s } => hl.take_off(height, None, duration_s, None).await,
         Cmd::Land { duration_s } => {
@@ -411,7 +430,13 @@ async fn vehicle_task(
             up: true,
             at: Instant::now(),
         });
-        let battery = tokio::spawn(battery_task(radio, agent, cf.clone(), battery_period_ms, events.clone()));
+        let battery = tokio::spawn(battery_task(
+            radio,
+            agent,
+            cf.clone(),
+            battery_period_ms,
+            events.clone(),
+        ));
         let mut health = tokio::spawn(health_task(radio, agent, cf.clone(), events.clone()));
         let reason = loop {
             tokio::select! {
@@ -448,10 +473,19 @@ async fn vehicle_task(
 
 /// Stream `pm.vbat` into the core. A firmware without it leaves the vehicle waiting
 /// ("no-battery-reading"), never flying blind on its battery.
-async fn battery_task(radio: usize, agent: u32, cf: Arc<Crazyflie>, period_ms: u64, events: mpsc::UnboundedSender<Event>) {
+async fn battery_task(
+    radio: usize,
+    agent: u32,
+    cf: Arc<Crazyflie>,
+    period_ms: u64,
+    events: mpsc::UnboundedSender<Event>,
+) {
     let result: anyhow::Result<()> = async {
         let mut block = cf.log.create_block().await.map_err(|e| anyhow!("{e}"))?;
-        block.add_variable("pm.vbat").await.map_err(|e| anyhow!("pm.vbat: {e}"))?;
+        block
+            .add_variable("pm.vbat")
+            .await
+            .map_err(|e| anyhow!("pm.vbat: {e}"))?;
         let period = LogPeriod::from_millis(period_ms).map_err(|e| anyhow!("{e}"))?;
         let stream = block.start(period).await.map_err(|e| anyhow!("{e}"))?;
         loop {

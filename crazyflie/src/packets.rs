@@ -128,11 +128,27 @@ pub fn emergency_stop_unicast() -> Packet {
 /// known kind with the wrong length is `Malformed` (never a panic).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Uplink {
-    VelocityWorld { v: [f32; 3], yaw_rate_dps: f32 },
-    NotifySetpointStop { remain_valid_ms: u32 },
-    TakeOff { height: f32, duration_s: f32 },
-    Land { height: f32, duration_s: f32 },
-    GoTo { pos: [f32; 3], yaw: f32, duration_s: f32, relative: bool },
+    VelocityWorld {
+        v: [f32; 3],
+        yaw_rate_dps: f32,
+    },
+    NotifySetpointStop {
+        remain_valid_ms: u32,
+    },
+    TakeOff {
+        height: f32,
+        duration_s: f32,
+    },
+    Land {
+        height: f32,
+        duration_s: f32,
+    },
+    GoTo {
+        pos: [f32; 3],
+        yaw: f32,
+        duration_s: f32,
+        relative: bool,
+    },
     Stop,
     PackedPoses(Vec<DecodedPose>),
     /// Broadcast (localization) or unicast (supervisor) emergency stop.
@@ -513,7 +529,8 @@ mod tests {
             let d = p.get_data().to_vec();
             for cut in 1..d.len() {
                 let short = Packet::new(p.get_port(), p.get_channel(), d[..cut].to_vec());
-                let whole_items = d[0] == TYPE_EXT_POSE_PACKED && cut > 1 && (cut - 1) % PACKED_POSE_ITEM == 0;
+                let whole_items =
+                    d[0] == TYPE_EXT_POSE_PACKED && cut > 1 && (cut - 1) % PACKED_POSE_ITEM == 0;
                 if whole_items {
                     assert!(matches!(decode(&short), Uplink::PackedPoses(v) if v.len() == 1));
                 } else {

@@ -222,7 +222,12 @@ async fn every_bridge_command_goes_out_through_crazyflie_lib_as_exactly_its_pack
             assert_eq!(got, want);
             break;
         }
-        assert!(tokio::time::Instant::now() < deadline, "only {} of {} packets", got.len(), want.len());
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "only {} of {} packets",
+            got.len(),
+            want.len()
+        );
         tokio::time::sleep(Duration::from_millis(1)).await;
     }
 }
@@ -235,14 +240,25 @@ async fn the_udp_link_is_one_datagram_per_packet_in_crazysim_style() {
     let mut buf = [0u8; 64];
     let (n, from) = peer.recv_from(&mut buf).await.unwrap();
     assert_eq!(&buf[..n], &[UDP_HELLO], "hello first");
-    link.send_packet(packets::velocity_world([0.25, -0.5, 1.0], 0.0)).await.unwrap();
+    link.send_packet(packets::velocity_world([0.25, -0.5, 1.0], 0.0))
+        .await
+        .unwrap();
     let (n, _) = peer.recv_from(&mut buf).await.unwrap();
-    assert_eq!(buf[..n].to_vec(), bytes(&packets::velocity_world([0.25, -0.5, 1.0], 0.0)));
+    assert_eq!(
+        buf[..n].to_vec(),
+        bytes(&packets::velocity_world([0.25, -0.5, 1.0], 0.0))
+    );
     // An empty datagram is no packet (it has no header); the next one is.
     peer.send_to(&[], from).await.unwrap();
     peer.send_to(&[0xD1, 0x00, 12], from).await.unwrap();
-    let p = tokio::time::timeout(Duration::from_secs(5), link.recv_packet()).await.unwrap().unwrap();
-    assert_eq!((p.get_port(), p.get_channel(), p.get_data().clone()), (13, 1, vec![0, 12]));
+    let p = tokio::time::timeout(Duration::from_secs(5), link.recv_packet())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        (p.get_port(), p.get_channel(), p.get_data().clone()),
+        (13, 1, vec![0, 12])
+    );
     link.close().await;
     let (n, _) = peer.recv_from(&mut buf).await.unwrap();
     assert_eq!(&buf[..n], &[UDP_GOODBYE]);

@@ -51,7 +51,13 @@ pub enum Role {
 
 impl Role {
     /// Infrastructure roles, each one user.
-    pub const INFRA: [Role; 5] = [Role::World, Role::Sensing, Role::Operator, Role::Observer, Role::Radio];
+    pub const INFRA: [Role; 5] = [
+        Role::World,
+        Role::Sensing,
+        Role::Operator,
+        Role::Observer,
+        Role::Radio,
+    ];
 
     pub fn user(&self) -> String {
         match self {
@@ -542,10 +548,20 @@ mod tests {
         let keys = Keys::new("t").unwrap();
         let acl = access_control(&keys, 2, false);
         let rules = acl["rules"].as_array().unwrap();
-        let of = |id: &str| rules.iter().find(|r| r["id"] == id).unwrap_or_else(|| panic!("rule {id}")).clone();
+        let of = |id: &str| {
+            rules
+                .iter()
+                .find(|r| r["id"] == id)
+                .unwrap_or_else(|| panic!("rule {id}"))
+                .clone()
+        };
         assert_eq!(of("radio-publish")["key_exprs"], json!(["skein/v1/t/radio/**"]));
         assert_eq!(of("radio-publish")["messages"], json!(["put"]));
-        let hears = json!(["skein/v1/t/agent/*/cmd_vel", "skein/v1/t/mocap/**", "skein/v1/t/operator"]);
+        let hears = json!([
+            "skein/v1/t/agent/*/cmd_vel",
+            "skein/v1/t/mocap/**",
+            "skein/v1/t/operator"
+        ]);
         assert_eq!(of("radio-subscribe")["key_exprs"], hears);
         assert_eq!(of("radio-receive")["key_exprs"], hears);
         let radio_rules: Vec<&Value> = rules

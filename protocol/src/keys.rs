@@ -135,6 +135,18 @@ impl Keys {
     }
 }
 
+// The radio bridge's keys (issue 16).
+impl Keys {
+    /// The radio bridge's telemetry for its radio `radio` (index in its configuration).
+    pub fn radio_telemetry(&self, radio: u32) -> String {
+        format!("{}/radio/{radio}/telemetry", self.prefix)
+    }
+    /// Every radio's telemetry: everything a radio bridge may publish.
+    pub fn radio_all(&self) -> String {
+        format!("{}/radio/**", self.prefix)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -159,17 +171,5 @@ mod tests {
         for bad in ["", "a/b", "*", "a**", "$x", "a b", "@v1"] {
             assert!(Keys::new(bad).is_err(), "{bad:?}");
         }
-    }
-}
-
-// The radio bridge's keys (issue 16).
-impl Keys {
-    /// The radio bridge's telemetry for its radio `radio` (index in its configuration).
-    pub fn radio_telemetry(&self, radio: u32) -> String {
-        format!("{}/radio/{radio}/telemetry", self.prefix)
-    }
-    /// Every radio's telemetry: everything a radio bridge may publish.
-    pub fn radio_all(&self) -> String {
-        format!("{}/radio/**", self.prefix)
     }
 }

@@ -487,7 +487,10 @@ pub const MAX_REASON: usize = 64;
 impl crate::codec::Validate for RadioTelemetry {
     fn validate(&self) -> Result<(), String> {
         if self.vehicles.len() > MAX_RADIO_VEHICLES {
-            return Err(format!("{} vehicles exceeds {MAX_RADIO_VEHICLES}", self.vehicles.len()));
+            return Err(format!(
+                "{} vehicles exceeds {MAX_RADIO_VEHICLES}",
+                self.vehicles.len()
+            ));
         }
         for v in &self.vehicles {
             if v.reason.len() > MAX_REASON {

@@ -3,7 +3,7 @@
 //! reflects it, through the whole chain (Zenoh -> `skein-sensing` -> `skein-agent` ->
 //! `skein-crazyflie` -> UDP link), on this machine.
 //!
-//! `cargo bench -p skein-tests --bench crazyflie_latency` (release profile; builds the
+//! `cargo bench --workspace --bench crazyflie_latency` (release profile; builds the
 //! binaries). The vehicles hang still (`--freeze`), the mocap has no noise, so every
 //! agent's command, and every setpoint, stays bit for bit the same until the mocap changes:
 //! every half second the apex body's published x moves by 2 cm (and back). Both
@@ -71,7 +71,9 @@ fn one(name: &str, sensing_hz: f64, bridge_hz: f64, secs: f64) -> Row {
         (0..5).all(|a| s.phase(a) == Some(RadioPhase::Flying))
     });
     let from = unix_ns();
-    let ok = skein_tests::wait_until(Duration::from_secs_f64(secs + 60.0), || unix_ns() > from + (secs * 1e9) as u64);
+    let ok = skein_tests::wait_until(Duration::from_secs_f64(secs + 60.0), || {
+        unix_ns() > from + (secs * 1e9) as u64
+    });
     assert!(ok);
     let rec = swarm.stop_fake();
     // The instants the published mocap changed (the first frame of each new state).
@@ -91,7 +93,9 @@ fn one(name: &str, sensing_hz: f64, bridge_hz: f64, secs: f64) -> Row {
         let sp = setpoints(&rec, swarm.ports[v]);
         for (k, &t0) in steps.iter().enumerate() {
             let until = steps.get(k + 1).copied().unwrap_or(u64::MAX);
-            let Some(before) = sp.iter().rev().find(|s| s.0 <= t0) else { continue };
+            let Some(before) = sp.iter().rev().find(|s| s.0 <= t0) else {
+                continue;
+            };
             match sp.iter().find(|s| s.0 > t0 && s.0 < until && s.2 != before.2) {
                 Some(s) => samples.push((s.0 - t0) as f64 / 1e6),
                 None => missed += 1,

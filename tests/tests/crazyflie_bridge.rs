@@ -81,24 +81,34 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
         for &a in &all {
             let v = s.vehicle(a).unwrap();
             assert!(v.link_up, "{v:?}");
-            assert!((v.vbat.unwrap() - 4.1).abs() < 1e-3, "pm.vbat from the log block: {v:?}");
+            assert!(
+                (v.vbat.unwrap() - 4.1).abs() < 1e-3,
+                "pm.vbat from the log block: {v:?}"
+            );
             assert!(v.latency_ms.is_some(), "the echo ping answers: {v:?}");
-            assert!(v.supervisor.is_some_and(|b| b & (1 << 4) != 0), "supervisor: is flying: {v:?}");
+            assert!(
+                v.supervisor.is_some_and(|b| b & (1 << 4) != 0),
+                "supervisor: is flying: {v:?}"
+            );
         }
     }
     let points = PYRAMID;
-    swarm.wait(Duration::from_secs(120), "the pyramid converged (formation error < 1%)", |s| {
-        let Some(f) = &s.last_frame else { return false };
-        let pos: Vec<[f64; 3]> = (0..5)
-            .map(|i| {
-                f.bodies
-                    .iter()
-                    .find(|b| b.name == format!("cf{}", i + 1))
-                    .map_or([f64::NAN; 3], |b| b.position)
-            })
-            .collect();
-        skein_config::geometry::formation_error(&pos, &points) < 0.01
-    });
+    swarm.wait(
+        Duration::from_secs(120),
+        "the pyramid converged (formation error < 1%)",
+        |s| {
+            let Some(f) = &s.last_frame else { return false };
+            let pos: Vec<[f64; 3]> = (0..5)
+                .map(|i| {
+                    f.bodies
+                        .iter()
+                        .find(|b| b.name == format!("cf{}", i + 1))
+                        .map_or([f64::NAN; 3], |b| b.position)
+                })
+                .collect();
+            skein_config::geometry::formation_error(&pos, &points) < 0.01
+        },
+    );
     let converged_ns = unix_ns();
     // Each vehicle's heading while it flies in formation (the rotation check below).
     let yaw_at_convergence = swarm.seen.lock().unwrap().yaw.clone();
@@ -126,7 +136,16 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
     {
         let s = swarm.seen.lock().unwrap();
         for t in s.telemetry.values() {
-            assert_eq!((t.dropped_malformed, t.dropped_invalid, t.unknown_agent, t.radio_errors), (0, 0, 0, 0), "{t:?}");
+            assert_eq!(
+                (
+                    t.dropped_malformed,
+                    t.dropped_invalid,
+                    t.unknown_agent,
+                    t.radio_errors
+                ),
+                (0, 0, 0, 0),
+                "{t:?}"
+            );
             assert!(t.mocap_frames > 1000, "{t:?}");
         }
     }
@@ -143,20 +162,36 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
         .collect();
     let has = |v: usize, e: &str| events.iter().any(|&(_, w, x)| w == v && x == e);
     for v in 0..5 {
-        assert!(has(v, "takeoff"), "vehicle {v} took off through the high-level commander");
+        assert!(
+            has(v, "takeoff"),
+            "vehicle {v} took off through the high-level commander"
+        );
         // The bridge acted before the firmware's supervisor ever had to.
-        assert!(!has(v, "level-out") && !has(v, "motor-cut"), "vehicle {v}: {events:?}");
-        assert!(!has(v, "setpoint-on-ground") && !has(v, "stop-in-air"), "vehicle {v}: {events:?}");
+        assert!(
+            !has(v, "level-out") && !has(v, "motor-cut"),
+            "vehicle {v}: {events:?}"
+        );
+        assert!(
+            !has(v, "setpoint-on-ground") && !has(v, "stop-in-air"),
+            "vehicle {v}: {events:?}"
+        );
         assert!(has(v, "estop"), "vehicle {v} got the e-stop");
         // Until agent 4 dies nobody touches the ground. (After it, the others keep the
         // formation relative to a vehicle on the floor: that is the formation law, and
         // they may follow it down; the e-stop ends it.)
-        let crash = events.iter().any(|&(t, w, x)| w == v && x == "crash" && t < killed_ns);
+        let crash = events
+            .iter()
+            .any(|&(t, w, x)| w == v && x == "crash" && t < killed_ns);
         assert!(!crash, "vehicle {v} touched the ground while flying: {events:?}");
     }
     assert!(has(4, "landed"), "vehicle 4 landed");
-    let crash4 = events.iter().any(|&(t, w, x)| w == 4 && x == "crash" && t < estop_ns);
-    assert!(!crash4, "the bridge's landing of vehicle 4 is no crash: {events:?}");
+    let crash4 = events
+        .iter()
+        .any(|&(t, w, x)| w == 4 && x == "crash" && t < estop_ns);
+    assert!(
+        !crash4,
+        "the bridge's landing of vehicle 4 is no crash: {events:?}"
+    );
 
     // Setpoints: exact layout, one per tick, rotated by the vehicle's heading.
     let mut counts = BTreeMap::new();
@@ -168,17 +203,29 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
             assert_eq!(&b[14..18], &[0, 0, 0, 0], "yaw rate 0");
         }
         // The rate: the median gap between setpoints is the bridge's tick.
-        let in_flight: Vec<u64> = sp.iter().map(|s| s.0).filter(|&t| t > flying_ns && t < killed_ns).collect();
+        let in_flight: Vec<u64> = sp
+            .iter()
+            .map(|s| s.0)
+            .filter(|&t| t > flying_ns && t < killed_ns)
+            .collect();
         let mut gaps: Vec<f64> = in_flight.windows(2).map(|w| (w[1] - w[0]) as f64).collect();
         gaps.sort_by(f64::total_cmp);
         let med = percentile(&gaps, 0.5);
-        assert!(med > 0.8 * PERIOD_NS && med < 1.25 * PERIOD_NS, "vehicle {v}: median gap {med} ns");
+        assert!(
+            med > 0.8 * PERIOD_NS && med < 1.25 * PERIOD_NS,
+            "vehicle {v}: median gap {med} ns"
+        );
         counts.insert(v, in_flight.len());
 
         // The frame rotation: back in the agent's frame with the vehicle's mocap heading,
         // every setpoint is one of the commands agent v sent just before.
         let yaw = yaw_at_convergence[&format!("cf{}", v + 1)];
-        let cmds: Vec<(u64, [f64; 3])> = seen.cmds.iter().filter(|(_, c)| c.agent == v as u32).map(|(t, c)| (*t, c.vel)).collect();
+        let cmds: Vec<(u64, [f64; 3])> = seen
+            .cmds
+            .iter()
+            .filter(|(_, c)| c.agent == v as u32)
+            .map(|(t, c)| (*t, c.vel))
+            .collect();
         let (s, c) = (-yaw).sin_cos();
         let mut checked = 0;
         for (t, w, _) in sp.iter().filter(|s| s.0 > flying_ns && s.0 < converged_ns) {
@@ -188,14 +235,20 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
                 .iter()
                 .filter(|(tc, _)| *tc <= *t + 20_000_000 && *tc + 1_000_000_000 > *t)
                 .any(|(_, u)| (0..3).all(|k| (u[k] - a[k]).abs() < 2e-3));
-            assert!(found, "vehicle {v}: setpoint {w:?} (agent frame {a:?}) is no command of agent {v}");
+            assert!(
+                found,
+                "vehicle {v}: setpoint {w:?} (agent frame {a:?}) is no command of agent {v}"
+            );
             checked += 1;
         }
         assert!(checked > 50, "vehicle {v}: {checked} setpoints checked");
         // Not trivially true: the heading differs from vehicle to vehicle (yaw = random).
     }
     let yaws: Vec<f64> = (1..=5).map(|i| yaw_at_convergence[&format!("cf{i}")]).collect();
-    assert!(yaws.windows(2).all(|w| (w[0] - w[1]).abs() > 0.05), "distinct headings {yaws:?}");
+    assert!(
+        yaws.windows(2).all(|w| (w[0] - w[1]).abs() > 0.05),
+        "distinct headings {yaws:?}"
+    );
     // Vehicles of one radio get their setpoints in the same ticks.
     for r in RADIOS {
         let c: Vec<usize> = r.iter().map(|&a| counts[&(a as usize)]).collect();
@@ -224,8 +277,17 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
                     recent.remove(0);
                 }
             }
-            Rec::Rx { port, vehicle: None, bytes, .. } if bytes.get(1) == Some(&packets::TYPE_EXT_POSE_PACKED) => {
-                let radio = swarm.broadcast.iter().position(|p| p == port).expect("a broadcast port");
+            Rec::Rx {
+                port,
+                vehicle: None,
+                bytes,
+                ..
+            } if bytes.get(1) == Some(&packets::TYPE_EXT_POSE_PACKED) => {
+                let radio = swarm
+                    .broadcast
+                    .iter()
+                    .position(|p| p == port)
+                    .expect("a broadcast port");
                 if per_radio[radio] == 0 {
                     span[radio].0 = frames_seen;
                 }
@@ -245,7 +307,10 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
                     let matched = recent.iter().any(|f| {
                         f[agent].is_some_and(|p| (0..3).all(|k| (p[k] - it.pos_m[k]).abs() <= 0.0005 + 1e-9))
                     });
-                    assert!(matched, "radio {radio}: item {it:?} matches no published pose of agent {agent}");
+                    assert!(
+                        matched,
+                        "radio {radio}: item {it:?} matches no published pose of agent {agent}"
+                    );
                 }
             }
             _ => {}
@@ -255,27 +320,52 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
     // or take the frames around its first and last packet.
     let frames = [span[0].1 - span[0].0 + 1, span[1].1 - span[1].0 + 1];
     assert!(frames[0] > 1000, "{frames:?}");
-    assert!(per_radio[0].abs_diff(2 * frames[0]) <= 10, "radio 0: {} packets for {} frames", per_radio[0], frames[0]);
-    assert!(per_radio[1].abs_diff(frames[1]) <= 5, "radio 1: {} packets for {} frames", per_radio[1], frames[1]);
+    assert!(
+        per_radio[0].abs_diff(2 * frames[0]) <= 10,
+        "radio 0: {} packets for {} frames",
+        per_radio[0],
+        frames[0]
+    );
+    assert!(
+        per_radio[1].abs_diff(frames[1]) <= 5,
+        "radio 1: {} packets for {} frames",
+        per_radio[1],
+        frames[1]
+    );
 
     // The hand-over of vehicle 4, in order on its link: setpoints, notify-stop + go-to
     // (the high-level commander holds), then notify-stop + land, then motors off.
     let v4: Vec<Uplink> = rec
         .iter()
         .filter_map(|r| match r {
-            Rec::Rx { port, bytes, t_ns, .. } if *port == swarm.ports[4] && *t_ns > killed_ns && bytes.len() > 1 => {
+            Rec::Rx {
+                port, bytes, t_ns, ..
+            } if *port == swarm.ports[4] && *t_ns > killed_ns && bytes.len() > 1 => {
                 let u = packets::decode(&packet(bytes));
                 (!matches!(u, Uplink::Other)).then_some(u)
             }
             _ => None,
         })
         .collect();
-    let first_stop = v4.iter().position(|u| matches!(u, Uplink::NotifySetpointStop { .. })).expect("notify-stop");
+    let first_stop = v4
+        .iter()
+        .position(|u| matches!(u, Uplink::NotifySetpointStop { .. }))
+        .expect("notify-stop");
     assert_eq!(v4[first_stop], Uplink::NotifySetpointStop { remain_valid_ms: 0 });
-    assert!(matches!(v4[first_stop + 1], Uplink::GoTo { relative: false, .. }), "{:?}", &v4[first_stop..]);
+    assert!(
+        matches!(v4[first_stop + 1], Uplink::GoTo { relative: false, .. }),
+        "{:?}",
+        &v4[first_stop..]
+    );
     let after = &v4[first_stop + 2..];
-    assert!(!after.iter().any(|u| matches!(u, Uplink::VelocityWorld { .. })), "no setpoint after the hand-over");
-    let land = after.iter().position(|u| matches!(u, Uplink::Land { .. })).expect("land");
+    assert!(
+        !after.iter().any(|u| matches!(u, Uplink::VelocityWorld { .. })),
+        "no setpoint after the hand-over"
+    );
+    let land = after
+        .iter()
+        .position(|u| matches!(u, Uplink::Land { .. }))
+        .expect("land");
     assert_eq!(after[land - 1], Uplink::NotifySetpointStop { remain_valid_ms: 0 });
     assert!(matches!(after[land], Uplink::Land { height, .. } if height == 0.0));
     assert!(after[land..].contains(&Uplink::Stop), "motors off after landing");

@@ -14,7 +14,9 @@ use std::time::Duration;
 
 use skein_bus::zenoh;
 use skein_deploy::acl::{Role, Secrets, USERS_FILE};
-use skein_protocol::{decode, encode, CmdVel, Keys, MocapFrame, OperatorAction, OperatorCmd, RadioPhase, RadioTelemetry};
+use skein_protocol::{
+    decode, encode, CmdVel, Keys, MocapFrame, OperatorAction, OperatorCmd, RadioPhase, RadioTelemetry,
+};
 use skein_tests::*;
 use zenoh::Wait;
 
@@ -38,7 +40,10 @@ pub struct Seen {
 
 impl Seen {
     pub fn vehicle(&self, agent: u32) -> Option<&skein_protocol::RadioVehicle> {
-        self.telemetry.values().flat_map(|t| &t.vehicles).find(|v| v.agent == agent)
+        self.telemetry
+            .values()
+            .flat_map(|t| &t.vehicles)
+            .find(|v| v.agent == agent)
     }
     pub fn phase(&self, agent: u32) -> Option<RadioPhase> {
         self.vehicle(agent).map(|v| v.phase)
@@ -72,7 +77,11 @@ pub enum Rec {
 
 pub fn read_recording(p: &Path) -> Vec<Rec> {
     let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    let unhex = |s: &str| (0..s.len() / 2).map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).unwrap()).collect();
+    let unhex = |s: &str| {
+        (0..s.len() / 2)
+            .map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).unwrap())
+            .collect()
+    };
     text.lines()
         .map(|l| {
             let v: serde_json::Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}"));
@@ -92,8 +101,13 @@ pub fn read_recording(p: &Path) -> Vec<Rec> {
                         .unwrap()
                         .iter()
                         .map(|p| {
-                            p.as_array()
-                                .map(|a| [a[0].as_f64().unwrap(), a[1].as_f64().unwrap(), a[2].as_f64().unwrap()])
+                            p.as_array().map(|a| {
+                                [
+                                    a[0].as_f64().unwrap(),
+                                    a[1].as_f64().unwrap(),
+                                    a[2].as_f64().unwrap(),
+                                ]
+                            })
                         })
                         .collect(),
                 },
@@ -225,7 +239,10 @@ impl Swarm {
         let mut free = free_udp_ports(n + layout.radios.len()).into_iter();
         let ports: Vec<u16> = free.by_ref().take(n).collect();
         let broadcast: Vec<u16> = free.collect();
-        let mut bridge = format!("rate_hz = {}\n[safety]\nfence_min = [-3.0, -3.0, -0.05]\nfence_max = [3.0, 3.0, 2.5]\n", layout.rate_hz);
+        let mut bridge = format!(
+            "rate_hz = {}\n[safety]\nfence_min = [-3.0, -3.0, -0.05]\nfence_max = [3.0, 3.0, 2.5]\n",
+            layout.rate_hz
+        );
         for (r, agents) in layout.radios.iter().enumerate() {
             bridge += &format!("[[radio]]\nbroadcast = 'udp://127.0.0.1:{}'\n", broadcast[r]);
             for (k, &a) in agents.iter().enumerate() {
@@ -262,17 +279,42 @@ impl Swarm {
             .spawn()
             .unwrap();
         let (mut args, env) = conn(Role::Sensing);
-        args.extend(strings(&["--scenario", scenario.to_str().unwrap(), "--clock", "realtime"]));
-        others.push(spawn_logged(&bin("skein-sensing"), &args, &env, &dir.join("sensing.log")));
+        args.extend(strings(&[
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--clock",
+            "realtime",
+        ]));
+        others.push(spawn_logged(
+            &bin("skein-sensing"),
+            &args,
+            &env,
+            &dir.join("sensing.log"),
+        ));
         let mut agents = Vec::new();
         for i in 0..n as u32 {
             let (mut args, env) = conn(Role::Agent(i));
-            args.extend(strings(&["--id", &i.to_string(), "--gains", gains.to_str().unwrap()]));
-            agents.push(Some(spawn_logged(&bin("skein-agent"), &args, &env, &dir.join(format!("agent-{i}.log")))));
+            args.extend(strings(&[
+                "--id",
+                &i.to_string(),
+                "--gains",
+                gains.to_str().unwrap(),
+            ]));
+            agents.push(Some(spawn_logged(
+                &bin("skein-agent"),
+                &args,
+                &env,
+                &dir.join(format!("agent-{i}.log")),
+            )));
         }
         let (mut args, env) = conn(Role::Radio);
         args.extend(strings(&["--config", bridge_cfg.to_str().unwrap()]));
-        others.push(spawn_logged(&bin("skein-crazyflie"), &args, &env, &dir.join("bridge.log")));
+        others.push(spawn_logged(
+            &bin("skein-crazyflie"),
+            &args,
+            &env,
+            &dir.join("bridge.log"),
+        ));
         Swarm {
             dir,
             keys,
@@ -308,7 +350,10 @@ impl Swarm {
 
     pub fn operator(&self, action: OperatorAction) {
         let cmd = OperatorCmd { seq: 1, action };
-        self.operator.put(self.keys.operator(), encode(&cmd)).wait().unwrap();
+        self.operator
+            .put(self.keys.operator(), encode(&cmd))
+            .wait()
+            .unwrap();
     }
 
     pub fn kill_agent(&mut self, i: usize) -> u64 {
@@ -330,7 +375,9 @@ impl Swarm {
 
 /// `n` distinct free UDP ports (all held at once while they are chosen, so none repeats).
 pub fn free_udp_ports(n: usize) -> Vec<u16> {
-    let held: Vec<std::net::UdpSocket> = (0..n).map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap()).collect();
+    let held: Vec<std::net::UdpSocket> = (0..n)
+        .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
+        .collect();
     held.iter().map(|s| s.local_addr().unwrap().port()).collect()
 }
 
@@ -338,7 +385,9 @@ pub fn free_udp_ports(n: usize) -> Vec<u16> {
 pub fn setpoints(rec: &[Rec], port: u16) -> Vec<(u64, [f32; 3], Vec<u8>)> {
     rec.iter()
         .filter_map(|r| match r {
-            Rec::Rx { t_ns, port: p, bytes, .. } if *p == port && bytes.first() == Some(&0x70) && bytes.get(1) == Some(&0x08) => {
+            Rec::Rx {
+                t_ns, port: p, bytes, ..
+            } if *p == port && bytes.first() == Some(&0x70) && bytes.get(1) == Some(&0x08) => {
                 let f = |i: usize| f32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
                 Some((*t_ns, [f(2), f(6), f(10)], bytes.clone()))
             }
