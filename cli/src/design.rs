@@ -1,12 +1,17 @@
 //! `skein design FORMATION --out GAINS` (or `--check`: report whether the graph can work,
 //! write nothing).
 
-use std::path::PathBuf;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
+use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::Formation;
-use skein_designer::{design, DesignOptions, GraphSummary, Method, Normalisation, Switching};
+use skein_designer::{
+    design_observed, Design, DesignError, DesignOptions, GraphSummary, Method, Normalisation, Switching,
+};
 
 #[derive(Args)]
 pub struct DesignArgs {
@@ -37,6 +42,37 @@ pub struct DesignArgs {
     /// Vertical-offset term gain relative to lambda_min: k_v = vertical_gain * lambda_min.
     #[arg(long, default_value_t = 0.2)]
     pub vertical_gain: f64,
+    /// Stop after this long (e.g. 90s, 5m, 1.5h; a bare number is seconds) and write the
+    /// best certified gain found so far, with its lambda_min and the gap to the bound;
+    /// exit 1 if there is none yet. ipm/auto only.
+    #[arg(long, value_parser = parse_duration)]
+    pub time_limit: Option<Duration>,
+    /// Write one JSON line per solver iteration to this file (block, iteration, t, gap,
+    /// bound, residuals, step lengths, elapsed and estimated time left).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+}
+
+/// "90s", "5m", "1.5h", "300" (seconds): a finite, non-negative time.
+pub fn parse_duration(s: &str) -> Result<Duration, String> {
+    let s = s.trim();
+    let (num, unit) = match s.char_indices().last() {
+        Some((i, 's')) => (&s[..i], 1.0),
+        Some((i, 'm')) => (&s[..i], 60.0),
+        Some((i, 'h')) => (&s[..i], 3600.0),
+        _ => (s, 1.0),
+    };
+    let v: f64 = num
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a duration: use a number with s, m or h (90s, 5m, 1.5h)"))?;
+    let secs = v * unit;
+    if !(secs.is_finite() && secs >= 0.0 && secs < 1e9) {
+        return Err(format!(
+            "`{s}` is not a usable duration: it must be >= 0 and finite"
+        ));
+    }
+    Ok(Duration::from_secs_f64(secs))
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -94,10 +130,36 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
         scale_gain: a.scale_gain,
         vertical_gain: a.vertical_gain,
         progress: true,
+        time_limit: a.time_limit,
+        max_iterations: None,
     };
+    let mut trace = match &a.trace {
+        Some(p) => match std::fs::File::create(p) {
+            Ok(f) => Some(std::io::BufWriter::new(f)),
+            Err(e) => {
+                eprintln!("skein design: cannot write the trace {}: {e}", p.display());
+                return Ok(ExitCode::from(2));
+            }
+        },
+        None => None,
+    };
+    let mut trace_error = None;
+    let result = design_observed(&formation, &opts, &mut |ev| {
+        if let Some(w) = trace.as_mut() {
+            // Flushed per line so a trace of a long solve can be watched (tail -f).
+            if let Err(e) = writeln!(w, "{}", ev.json_line()).and_then(|_| w.flush()) {
+                trace_error.get_or_insert(e);
+            }
+        }
+    });
+    drop(trace);
+    if let (Some(e), Some(p)) = (trace_error, &a.trace) {
+        eprintln!("skein design: writing the trace {}: {e}", p.display());
+        return Ok(ExitCode::from(2));
+    }
     if a.check {
         println!("{}", GraphSummary::new(formation.n(), &formation.edges));
-        return Ok(match design(&formation, &opts) {
+        return Ok(match result {
             Ok(d) => {
                 println!("{}", d.report);
                 println!(
@@ -119,18 +181,27 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
         });
     }
     let out = a.out.expect("clap requires --out without --check");
-    match skein_studies::mission::design_to(&formation, &opts, &out) {
-        Ok(report) => {
-            println!("{report}");
+    match write_gains(result, &out) {
+        Ok(d) => {
+            println!("{}", d.report);
             println!("wrote {}", out.display());
-            warn_ill_conditioned(&opts, report.lambda_min());
+            warn_ill_conditioned(&opts, d.report.lambda_min());
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => {
-            eprintln!("skein design: {}: {e}", a.formation.display());
+            eprintln!("skein design: {}: {e:#}", a.formation.display());
             Ok(ExitCode::FAILURE)
         }
     }
+}
+
+/// The gains file is written only for a design that passed its checks.
+fn write_gains(result: Result<Design, DesignError>, out: &Path) -> anyhow::Result<Design> {
+    let d = result?;
+    d.gains
+        .write(out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(d)
 }
 
 /// Below this trace-normalised lambda_min, missions from random starts often crawl or stop
@@ -144,5 +215,23 @@ fn warn_ill_conditioned(opts: &DesignOptions, lambda_min: f64) {
              converged slowly or not at all from random starts (docs/SAFETY.md); add sensing edges \
              (a larger k or range; `skein campaign --min-lambda` shows the effect)"
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_duration;
+    use std::time::Duration;
+
+    #[test]
+    fn durations_take_s_m_h_suffixes_and_refuse_the_rest() {
+        assert_eq!(parse_duration("90s"), Ok(Duration::from_secs(90)));
+        assert_eq!(parse_duration("5m"), Ok(Duration::from_secs(300)));
+        assert_eq!(parse_duration("1.5h"), Ok(Duration::from_secs(5400)));
+        assert_eq!(parse_duration("300"), Ok(Duration::from_secs(300)));
+        assert_eq!(parse_duration("0s"), Ok(Duration::ZERO));
+        for bad in ["", "m", "5x", "-1m", "inf", "NaNs", "1e300h"] {
+            assert!(parse_duration(bad).is_err(), "{bad:?} accepted");
+        }
     }
 }

@@ -246,6 +246,13 @@ pub struct Report {
     pub solves: Vec<SolveStats>,
     /// Sum of the solvers' times, seconds.
     pub solve_time: f64,
+    /// Upper bound on the optimal lambda_min, in this design's normalisation, from the
+    /// interior-point solver's primal objectives (exact up to their primal residuals,
+    /// `SolveStats::pinf`); None for Clarabel's methods.
+    pub bound: Option<f64>,
+    /// Set when a time or iteration limit stopped a block early (which limit): the gain
+    /// is the best certified iterate found, not the optimum.
+    pub limited: Option<String>,
     /// Wall time of the whole design() call, seconds.
     pub total_time: f64,
 }
@@ -253,6 +260,11 @@ pub struct Report {
 impl Report {
     pub fn lambda_min(&self) -> f64 {
         self.measured.lambda_min
+    }
+
+    /// (bound - lambda_min) / bound, when there is a bound; 0 means proven optimal.
+    pub fn gap(&self) -> Option<f64> {
+        self.bound.map(|b| ((b - self.lambda_min()) / b).max(0.0))
     }
 }
 
@@ -283,6 +295,19 @@ impl fmt::Display for Report {
             if m.structure_ok { "exact" } else { "VIOLATED" }
         )?;
         writeln!(f, "{}", self.graph)?;
+        if let (Some(bound), Some(gap)) = (self.bound, self.gap()) {
+            let pinf = self.solves.iter().filter_map(|s| s.pinf).fold(0.0f64, f64::max);
+            writeln!(
+                f,
+                "bound: optimal lambda_min <= {bound:.7} (gap {gap:.1e} relative; primal objectives, primal residual up to {pinf:.0e})"
+            )?;
+        }
+        if let Some(limit) = &self.limited {
+            writeln!(
+                f,
+                "stopped by the {limit}: this is the best certified gain found so far (checked as every design), not the optimum"
+            )?;
+        }
         if !self.switching.is_empty() {
             let worst = self
                 .switching

@@ -36,6 +36,11 @@ pub enum DesignError {
     #[error("switching sets are solved by the interior-point solver only: use --method ipm or auto (got {method})")]
     SwitchingNeedsIpm { method: &'static str },
 
+    #[error(
+        "a time or iteration limit needs the interior-point solver: use --method ipm or auto (got {method})"
+    )]
+    LimitNeedsIpm { method: &'static str },
+
     #[error("all points share one (x, y) position, so the xy kernel has rank 2 instead of 4 (no xy rotation or scale to control): spread the formation out horizontally")]
     VerticalLine,
 
@@ -78,6 +83,22 @@ pub enum DesignError {
         block: &'static str,
         iterations: u32,
         rel_gap: f64,
+    },
+
+    #[error("SDP solver reached the time limit on the {block} block: {iterations} iterations, relative gap {rel_gap:.1e}")]
+    TimeLimit {
+        block: &'static str,
+        iterations: u32,
+        rel_gap: f64,
+    },
+
+    /// A time- or iteration-limited design whose last iterate is not a stabilising gain.
+    #[error("no certified gain within the {limit}: the {block} block's best iterate after {iterations} iterations has lambda_min = {lambda:.1e} (needs > 0); allow more time")]
+    NoCertifiedGain {
+        limit: String,
+        block: &'static str,
+        iterations: u32,
+        lambda: f64,
     },
 
     #[error("SDP solver stalled on the {block} block after {iterations} iterations with relative gap {rel_gap:.1e}; try the other design method")]
@@ -137,6 +158,7 @@ impl DesignError {
             | LowDegree { .. }
             | SwitchingGraph { .. }
             | SwitchingNeedsIpm { .. }
+            | LimitNeedsIpm { .. }
             | VerticalLine
             | Collinear
             | KernelRank { .. }
@@ -146,6 +168,8 @@ impl DesignError {
             | Infeasible { .. }
             | RankDeficient { .. } => false,
             IterationLimit { .. }
+            | TimeLimit { .. }
+            | NoCertifiedGain { .. }
             | Stalled { .. }
             | Numerical { .. }
             | Solver { .. }

@@ -32,7 +32,7 @@
 //! exactly); the primal X and the equalities E y = f are reached by the Newton steps. Step
 //! lengths come from Lanczos on L^{-1} dX L^{-*}, confirmed by a Cholesky factorisation.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::DenseSolveCore;
@@ -70,8 +70,31 @@ pub struct Problem<'a> {
     /// satisfies some equalities by construction; `eq` then holds only the others. The
     /// Newton systems are solved for u: M' = T^T M T, E' = E T, which shrinks both.
     pub transform: Option<&'a [Vec<(usize, f64)>]>,
-    /// Iteration limit; [`MAX_ITER`] unless a caller (a test) wants to stop early.
+    pub limits: Limits,
+}
+
+/// When to stop short of the optimum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Iteration limit; [`MAX_ITER`] unless a caller wants to stop early.
     pub max_iter: u32,
+    /// Stop before an iteration that would end after this instant (the previous
+    /// iteration's duration is the estimate).
+    pub deadline: Option<Instant>,
+    /// When the iteration limit or the deadline comes first, return the current iterate
+    /// (equalities restored) as [`Status::BestSoFar`] instead of an error. The caller must
+    /// certify it: its LMI level is recomputed from the gain, which may not be positive.
+    pub best_so_far: bool,
+}
+
+impl Default for Limits {
+    fn default() -> Limits {
+        Limits {
+            max_iter: MAX_ITER,
+            deadline: None,
+            best_so_far: false,
+        }
+    }
 }
 
 /// x = T u with t carried through as the last coordinate.
@@ -164,11 +187,15 @@ pub enum Status {
     /// Stopped early (a stall, a failed factorisation or the iteration limit) with the best
     /// iterate's gap below [`TOL_ALMOST`].
     AlmostSolved,
+    /// The iteration limit or the deadline came first ([`Problem::best_so_far`]): the last
+    /// dual iterate with the equalities restored. Not certified here.
+    BestSoFar,
 }
 
 /// Why the main loop stopped short of `Solved`.
 enum Stop {
     Limit,
+    Deadline,
     Stalled,
     /// The KKT factorisation failed after a usable iterate was found.
     Factor(DesignError),
@@ -179,6 +206,11 @@ pub struct Outcome {
     pub status: Status,
     pub iterations: u32,
     pub rel_gap: f64,
+    /// The primal objective f^T w at the returned iterate: an upper bound on the optimal t
+    /// up to the primal residual `pinf` (weak duality needs A(X) + E^T w = b exactly).
+    pub bound: f64,
+    /// Relative primal residual at the returned iterate.
+    pub pinf: f64,
     /// Where the time went, seconds: forming the Schur matrix, factorising/solving the KKT
     /// system, and the dense n x n work (inverses, products, step lengths).
     pub time_schur: f64,
@@ -203,8 +235,34 @@ fn c(re: f64) -> c64 {
     c64::new(re, 0.0)
 }
 
-/// Iteration callback: (iteration, relative gap, t).
-pub type Progress<'a> = &'a mut dyn FnMut(u32, f64, f64);
+/// What one iteration saw, for progress displays and traces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Iteration {
+    pub iteration: u32,
+    /// The dual objective: the LMI level of the current (dual-feasible) iterate.
+    pub t: f64,
+    /// Duality gap sum_b <X_b, S_b> relative to 1 + |t|.
+    pub rel_gap: f64,
+    /// Primal objective f^T w (an upper bound on the optimum once `pinf` is 0).
+    pub bound: f64,
+    /// Relative primal residual |b - A(X) - E^T w| / (1 + |b|).
+    pub pinf: f64,
+    /// Relative equality residual |f - E y| / (1 + |f|).
+    pub dinf: f64,
+    pub mu: f64,
+    /// Primal and dual step lengths of the step that led here (0 at the start).
+    pub step_primal: f64,
+    pub step_dual: f64,
+    /// Seconds since the solve started.
+    pub elapsed: f64,
+    /// Cumulative seconds in the Schur matrix, the KKT system and the dense work.
+    pub time_schur: f64,
+    pub time_kkt: f64,
+    pub time_dense: f64,
+}
+
+/// Iteration callback, called once per iteration before the step.
+pub type Progress<'a> = &'a mut dyn FnMut(&Iteration);
 
 pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
     let n = p.n;
@@ -257,16 +315,26 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
     let f_norm = eq_rhs.iter().map(|v| v * v).sum::<f64>().sqrt();
 
     let trace = std::env::var_os("SKEIN_IPM_TRACE").is_some();
+    let started = Instant::now();
+    let mut iter_started = started;
+    let mut last_iter = Duration::ZERO;
+    let mut steps = (0.0, 0.0);
+    let mut bound: f64;
+    let mut pinf: f64;
     let mut solved = false;
     let mut stop = Stop::Limit;
     let mut gaps: Vec<f64> = Vec::new();
     let mut dinfs: Vec<f64> = Vec::new();
     let mut pinfs: Vec<f64> = Vec::new();
     let mut it = 0;
-    let mut rel_gap = f64::INFINITY;
-    let mut best: Option<(Vec<f64>, f64)> = None;
+    let mut rel_gap: f64;
+    // (y, relative gap, bound, primal residual) of the best near-optimal iterate.
+    let mut best: Option<(Vec<f64>, f64, f64, f64)> = None;
     let mut kkt_last: Option<Kkt> = None;
-    while it < p.max_iter {
+    // Every iterate is evaluated (residuals, gap, progress) before the limits are looked at,
+    // so the iterate after the last allowed step is judged like any other, and a
+    // `BestSoFar` result carries its own gap and bound.
+    loop {
         let td = Instant::now();
         let ss: Vec<Mat<c64>> = (0..nb).map(|b| slack(p, b, &y)).collect();
         let mut ys = Vec::with_capacity(nb); // S^{-1}
@@ -293,17 +361,40 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
         let re: Vec<f64> = (0..eq.nrows())
             .map(|r| eq_rhs[r] - (0..m).map(|i| eq[(r, i)] * y[i]).sum::<f64>())
             .collect();
-        let pinf = norm(&rp) / (1.0 + b_norm);
+        pinf = norm(&rp) / (1.0 + b_norm);
         let dinf = norm(&re) / (1.0 + f_norm);
         rel_gap = gap / (1.0 + t.abs());
-        progress(it, rel_gap, t);
+        bound = eq_rhs.iter().zip(&w).map(|(f, w)| f * w).sum();
+        let now = Instant::now();
+        if it > 0 {
+            last_iter = now - iter_started;
+        }
+        iter_started = now;
+        progress(&Iteration {
+            iteration: it,
+            t,
+            rel_gap,
+            bound,
+            pinf,
+            dinf,
+            mu,
+            step_primal: steps.0,
+            step_dual: steps.1,
+            elapsed: (now - started).as_secs_f64(),
+            time_schur: times[0],
+            time_kkt: times[1],
+            time_dense: times[2],
+        });
         if trace {
             eprintln!(
-                "ipm it {it:2}: t {t:.12} gap {rel_gap:.2e} pinf {pinf:.2e} dinf {dinf:.2e} mu {mu:.2e}"
+                "ipm it {it:2}: t {t:.12} gap {rel_gap:.2e} pinf {pinf:.2e} dinf {dinf:.2e} mu {mu:.2e} bound {bound:.12} steps {:.3} {:.3} ({:.2} s)",
+                steps.0,
+                steps.1,
+                last_iter.as_secs_f64()
             );
         }
         if dinf < 1e-9 && pinf < 1e-6 && rel_gap < 1e-6 {
-            best = Some((y.clone(), rel_gap));
+            best = Some((y.clone(), rel_gap, bound, pinf));
         }
         if rel_gap < TOL && pinf < TOL_PRIMAL && dinf < TOL {
             solved = true;
@@ -328,6 +419,16 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
         pinfs.push(pinf);
         if rel_gap < TOL && dinf < TOL && pinfs.len() > 3 && pinf > 0.8 * pinfs[pinfs.len() - 4] {
             stop = Stop::Stalled;
+            break;
+        }
+        if it >= p.limits.max_iter {
+            stop = Stop::Limit;
+            break;
+        }
+        // The deadline: stop before an iteration that, at the last one's pace, would end
+        // after it (so the caller still has the time to certify the result).
+        if p.limits.deadline.is_some_and(|d| now + last_iter >= d) {
+            stop = Stop::Deadline;
             break;
         }
 
@@ -441,6 +542,7 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
             stop = Stop::Stalled;
             break;
         }
+        steps = (ap, ad);
         xs = new_x;
         y = new_y;
         for (wi, wf) in w.iter_mut().zip(&w_full) {
@@ -452,15 +554,23 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
         Status::Solved
     } else {
         match best {
-            Some((yb, g)) if g < TOL_ALMOST => {
+            Some((yb, g, bd, pi)) if g < TOL_ALMOST => {
                 y = yb;
                 rel_gap = g;
+                bound = bd;
+                pinf = pi;
                 Status::AlmostSolved
             }
+            _ if p.limits.best_so_far && matches!(stop, Stop::Limit | Stop::Deadline) => Status::BestSoFar,
             _ => {
                 let (block, iterations) = (p.block, it);
                 return Err(match stop {
                     Stop::Limit => DesignError::IterationLimit {
+                        block,
+                        iterations,
+                        rel_gap,
+                    },
+                    Stop::Deadline => DesignError::TimeLimit {
                         block,
                         iterations,
                         rel_gap,
@@ -491,6 +601,8 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
         status,
         iterations: it,
         rel_gap,
+        bound,
+        pinf,
         time_schur: times[0],
         time_kkt: times[1],
         time_dense: times[2],

@@ -38,7 +38,7 @@ mod switching;
 
 use std::fmt;
 use std::str::FromStr;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use nalgebra::DMatrix;
 use skein_config::{AgentGains, Formation, GainsFile, NeighborGain};
@@ -49,6 +49,7 @@ pub use densify::{design_with_min_lambda, Densified};
 pub use error::DesignError;
 pub use graph::GraphSummary;
 pub use kernel::PLANAR_STD_Z;
+pub use progress::{clock, SolverIteration};
 pub use sdp::SolveStats;
 pub use switching::Switching;
 
@@ -164,7 +165,19 @@ pub struct DesignOptions {
     /// Show a progress indicator on stderr for solves longer than a second (only when
     /// stderr is a terminal).
     pub progress: bool,
+    /// Stop the interior-point solves by this budget (the xy block gets [`XY_SHARE`] of it,
+    /// the z block the rest) and return the best certified gain found so far: the last
+    /// dual iterate, equalities restored, if its recomputed lambda_min is positive.
+    /// [`Report::limited`] says when that happened. `Ipm` (and `Auto` from 12 agents) only.
+    pub time_limit: Option<Duration>,
+    /// The same with an iteration cap per block instead of a clock (deterministic).
+    pub max_iterations: Option<u32>,
 }
+
+/// Share of [`DesignOptions::time_limit`] the xy block may use before it must return its
+/// best iterate; the z block, about a third of the xy block's work (progress.rs), gets the
+/// rest, plus whatever xy leaves unused.
+pub const XY_SHARE: f64 = 0.75;
 
 impl Default for DesignOptions {
     fn default() -> Self {
@@ -175,6 +188,8 @@ impl Default for DesignOptions {
             vertical_gain: 0.2,
             switching: Switching::None,
             progress: false,
+            time_limit: None,
+            max_iterations: None,
         }
     }
 }
@@ -190,6 +205,16 @@ pub struct Design {
 
 /// Design the gains for `formation`.
 pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, DesignError> {
+    design_observed(formation, opts, &mut |_| {})
+}
+
+/// [`design`], calling `observer` after every interior-point iteration (Clarabel's methods
+/// report none), e.g. to keep a trace.
+pub fn design_observed(
+    formation: &Formation,
+    opts: &DesignOptions,
+    observer: &mut dyn FnMut(&SolverIteration),
+) -> Result<Design, DesignError> {
     let start = Instant::now();
     for (name, value) in [
         ("scale_gain", opts.scale_gain),
@@ -205,8 +230,10 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
     graph::check_connected(n, &edges)?;
     graph::check_degree(n, &edges)?;
     let extra = opts.switching.graphs(n, &edges)?;
+    let limited = opts.time_limit.is_some() || opts.max_iterations.is_some();
     let method = match opts.method {
-        Method::Auto if n >= AUTO_IPM_FROM || !extra.is_empty() => Method::Ipm,
+        // Only the interior-point solver has switching sets and limits.
+        Method::Auto if n >= AUTO_IPM_FROM || !extra.is_empty() || limited => Method::Ipm,
         Method::Auto => Method::Split,
         m => m,
     };
@@ -215,11 +242,22 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
             method: method.as_str(),
         });
     }
+    if limited && method != Method::Ipm {
+        return Err(DesignError::LimitNeedsIpm {
+            method: method.as_str(),
+        });
+    }
 
     let mut progress = progress::Progress::new(opts.progress);
     let solved = match method {
         Method::Split => solve_split(&geometry, &edges)?,
-        Method::Ipm | Method::Auto => solve_split_ipm(&geometry, &edges, &extra, &mut progress)?,
+        Method::Ipm | Method::Auto => {
+            let mut tick = |ev: &SolverIteration| {
+                progress.tick(ev);
+                observer(ev);
+            };
+            solve_split_ipm(&geometry, &edges, &extra, opts, start, &mut tick)?
+        }
         Method::Monolithic => solve_monolithic(&geometry, &edges)?,
     };
     progress.finish();
@@ -227,10 +265,12 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
     // The SDP matrix A is positive semidefinite; the controller uses Ar = -A.
     let mut ar = -solved.params.assemble(n, &edges);
     let mut solver_lambda = solved.lambda;
+    let mut bound = solved.bound;
     if opts.normalisation == Normalisation::MaxEntry {
         let s = ar.amax();
         ar /= s;
         solver_lambda /= s;
+        bound = bound.map(|b| b / s);
     }
 
     let measured = checks::measure(&ar, &geometry, &edges);
@@ -267,6 +307,8 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
         graph: GraphSummary::new(n, &edges),
         solves: solved.stats,
         solve_time,
+        bound,
+        limited: solved.limited.then(|| limit_description(opts)),
         total_time: start.elapsed().as_secs_f64(),
     };
     Ok(Design {
@@ -280,6 +322,10 @@ pub fn design(formation: &Formation, opts: &DesignOptions) -> Result<Design, Des
 struct Solved {
     params: EdgeParams,
     lambda: f64,
+    /// Upper bound on the optimal lambda_min (interior-point solves only).
+    bound: Option<f64>,
+    /// Whether a block stopped at its time or iteration limit (best so far, certified).
+    limited: bool,
     stats: Vec<SolveStats>,
 }
 
@@ -287,8 +333,24 @@ struct Solved {
 struct BlockOptimum {
     x: Vec<f64>,
     lambda: f64,
+    /// Upper bound on the block's optimal lambda, same normalisation as `lambda`.
+    bound: Option<f64>,
+    limited: bool,
     trace: f64,
     stats: SolveStats,
+}
+
+/// "time limit of 5m00s", "limit of 6 iterations per block".
+fn limit_description(opts: &DesignOptions) -> String {
+    match (opts.time_limit, opts.max_iterations) {
+        (Some(d), Some(k)) => format!(
+            "time limit of {} and {k} iterations per block",
+            clock(d.as_secs_f64())
+        ),
+        (Some(d), None) => format!("time limit of {}", clock(d.as_secs_f64())),
+        (None, Some(k)) => format!("limit of {k} iterations per block"),
+        (None, None) => "limit".to_string(),
+    }
 }
 
 /// Per unit of its real trace, the xy block reaches mu_xy = lambda_xy / trace_xy and the
@@ -298,6 +360,12 @@ fn recombine(g: &Geometry, xy: BlockOptimum, z: BlockOptimum) -> Result<Solved, 
     let total = (3 * g.n() - g.kernel_dim()) as f64;
     let mu_xy = xy.lambda / xy.trace;
     let mu_z = z.lambda / z.trace;
+    // The recombined optimum is increasing in each block's, so the same closed form on the
+    // blocks' bounds bounds it.
+    let bound = match (xy.bound, z.bound) {
+        (Some(bx), Some(bz)) if bx > 0.0 && bz > 0.0 => Some(total / (xy.trace / bx + z.trace / bz)),
+        _ => None,
+    };
     // With a block at lambda <= 0 no split of the budget helps: report that block's value.
     let t_star = if mu_xy > 0.0 && mu_z > 0.0 {
         total / (1.0 / mu_xy + 1.0 / mu_z)
@@ -319,6 +387,8 @@ fn recombine(g: &Geometry, xy: BlockOptimum, z: BlockOptimum) -> Result<Solved, 
     Ok(Solved {
         params: EdgeParams::from_split(&axy, &az),
         lambda: t_star,
+        bound,
+        limited: xy.limited || z.limited,
         stats: vec![xy.stats, z.stats],
     })
 }
@@ -356,12 +426,16 @@ fn solve_split(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignE
         BlockOptimum {
             x: xy.x,
             lambda: xy.lambda,
+            bound: None,
+            limited: false,
             trace: xy_complement.ncols() as f64,
             stats: xy.stats,
         },
         BlockOptimum {
             x: z.x,
             lambda: z.lambda,
+            bound: None,
+            limited: false,
             trace: z_complement.ncols() as f64,
             stats: z.stats,
         },
@@ -370,30 +444,77 @@ fn solve_split(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignE
 
 /// The same two SDPs with the structure-exploiting interior-point solver; `extra` adds one
 /// LMI per switching graph. lambda per block is the smallest over all its graphs,
-/// recomputed from the returned parameters.
+/// recomputed from the returned parameters. With a time or iteration limit a block that
+/// runs out returns its last iterate, accepted only if that lambda is positive.
 fn solve_split_ipm(
     g: &Geometry,
     edges: &[(usize, usize)],
     extra: &[(String, Vec<bool>)],
-    progress: &mut progress::Progress,
+    opts: &DesignOptions,
+    start: Instant,
+    tick: &mut dyn FnMut(&SolverIteration),
 ) -> Result<Solved, DesignError> {
     let mut blocks = vec![ipm::Block {
         active: vec![true; edges.len()],
     }];
     blocks.extend(extra.iter().map(|(_, mask)| ipm::Block { active: mask.clone() }));
+    let parts = [split_ipm::Part::Xy, split_ipm::Part::Z];
+    let limited = opts.time_limit.is_some() || opts.max_iterations.is_some();
     let mut out = Vec::new();
-    for part in [split_ipm::Part::Xy, split_ipm::Part::Z] {
+    for (index, part) in parts.into_iter().enumerate() {
         let block = part.name();
-        let start = Instant::now();
+        let block_start = Instant::now();
+        let limits = ipm::Limits {
+            max_iter: opts.max_iterations.unwrap_or(ipm::MAX_ITER),
+            deadline: opts.time_limit.map(|budget| match part {
+                split_ipm::Part::Xy => start + budget.mul_f64(XY_SHARE),
+                split_ipm::Part::Z => start + budget,
+            }),
+            best_so_far: limited,
+        };
         let pp = split_ipm::PartProblem::new(part, g, edges);
+        let mut eta = progress::Eta::default();
+        let mut on_iteration = |it: &ipm::Iteration| {
+            eta.push(it.elapsed, it.rel_gap);
+            let mut left = eta.design_left(index, parts.len(), limits.max_iter);
+            if let Some(d) = limits.deadline {
+                let until = d.saturating_duration_since(Instant::now()).as_secs_f64();
+                let overall = opts
+                    .time_limit
+                    .map(|b| {
+                        (start + b)
+                            .saturating_duration_since(Instant::now())
+                            .as_secs_f64()
+                    })
+                    .unwrap_or(until);
+                left = Some(left.map_or(overall, |l| l.min(overall)));
+            }
+            tick(&SolverIteration {
+                block,
+                block_index: index,
+                blocks: parts.len(),
+                ipm: *it,
+                elapsed: start.elapsed().as_secs_f64(),
+                eta: left,
+            });
+        };
         // The solver's errors already say what went wrong and in which block; an Ok is a
-        // usable optimum (Solved or AlmostSolved).
-        let res = pp.solve(&blocks, &mut |it, gap, t| progress.tick(block, it, gap, t))?;
+        // usable optimum (Solved or AlmostSolved) or, with a limit, a candidate (BestSoFar).
+        let res = pp.solve(&blocks, limits, &mut on_iteration)?;
         let lambda = blocks
             .iter()
             .map(|b| pp.lambda_min(&pp.matrix(&res.x, &b.active)))
             .fold(f64::INFINITY, f64::min);
-        let wall = start.elapsed().as_secs_f64();
+        let stopped_early = res.status == ipm::Status::BestSoFar;
+        if stopped_early && !(lambda > MIN_LAMBDA) {
+            return Err(DesignError::NoCertifiedGain {
+                limit: limit_description(opts),
+                block,
+                iterations: res.iterations,
+                lambda,
+            });
+        }
+        let wall = block_start.elapsed().as_secs_f64();
         let stats = SolveStats {
             block,
             status: format!("{:?}", res.status),
@@ -403,15 +524,22 @@ fn solve_split_ipm(
             lmi_size: pp.n - pp.kernel.ncols(),
             variables: res.x.len() + 1,
             rel_gap: res.rel_gap,
+            bound: Some(res.bound),
+            pinf: Some(res.pinf),
             phases: vec![
                 ("schur", res.time_schur),
                 ("kkt", res.time_kkt),
                 ("dense", res.time_dense),
             ],
         };
+        // The bound is the block's primal objective; it can sit a rounding below the
+        // recomputed lambda of a converged solve, never usefully.
+        let bound = (res.bound.is_finite() && res.bound > 0.0).then(|| res.bound.max(lambda));
         out.push(BlockOptimum {
             x: res.x,
             lambda,
+            bound,
+            limited: stopped_early,
             trace: pp.real_trace,
             stats,
         });
@@ -445,6 +573,8 @@ fn solve_monolithic(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, De
     Ok(Solved {
         params: EdgeParams::from_full(&full.x),
         lambda: full.lambda,
+        bound: None,
+        limited: false,
         stats: vec![full.stats],
     })
 }

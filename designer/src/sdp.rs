@@ -60,6 +60,10 @@ pub struct SolveStats {
     pub variables: usize,
     /// Relative primal-dual objective gap at termination.
     pub rel_gap: f64,
+    /// Upper bound on the block's optimal LMI level (the primal objective; Skein's
+    /// interior-point solver only), valid up to the primal residual `pinf`.
+    pub bound: Option<f64>,
+    pub pinf: Option<f64>,
     /// Where the solver's time went (seconds), when it reports it.
     pub phases: Vec<(&'static str, f64)>,
 }
@@ -108,6 +112,8 @@ pub fn maximise_lambda_min(p: &LmiProblem) -> Result<LmiOptimum, DesignError> {
         lmi_size: m,
         variables: d + 1,
         rel_gap: 0.0,
+        bound: None,
+        pinf: None,
         phases: Vec::new(),
     };
     if d == 0 || tau_norm < 1e-9 {

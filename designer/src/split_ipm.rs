@@ -225,7 +225,12 @@ impl PartProblem {
 
     /// Solve with the given LMI blocks (the base graph first; masks and the returned x
     /// are in the caller's edge order).
-    pub fn solve(&self, blocks: &[Block], progress: ipm::Progress) -> Result<Outcome, DesignError> {
+    pub fn solve(
+        &self,
+        blocks: &[Block],
+        limits: ipm::Limits,
+        progress: ipm::Progress,
+    ) -> Result<Outcome, DesignError> {
         let inner: Vec<Block> = blocks
             .iter()
             .map(|b| Block {
@@ -243,7 +248,7 @@ impl PartProblem {
                 eq: &self.eq,
                 eq_rhs: &self.eq_rhs,
                 transform: self.transform.as_deref(),
-                max_iter: ipm::MAX_ITER,
+                limits,
             },
             progress,
         )?;

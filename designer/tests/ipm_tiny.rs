@@ -75,9 +75,12 @@ impl Tiny {
                 eq: &self.eq,
                 eq_rhs: &self.rhs,
                 transform: None,
-                max_iter,
+                limits: ipm::Limits {
+                    max_iter,
+                    ..ipm::Limits::default()
+                },
             },
-            &mut |_, _, _| {},
+            &mut |_| {},
         )
     }
 
@@ -331,8 +334,8 @@ fn truncated_solves_end_with_the_right_status() {
     let p = Tiny::new(n, &edges, &[LAPLACIAN], &[vec![1.0; n]]).row(&laplacian_trace_row(edges.len()), 3.0);
     let full = p.solve().expect("K4");
     assert_eq!(full.status, Status::Solved);
-    // Solved is decided at the top of iteration `full.iterations`, so that many steps plus
-    // one more look are needed; with fewer the loop runs out first.
+    // Solved is decided when the iterate after `full.iterations` steps is evaluated, which
+    // a limit of that many steps still does; with fewer the limit comes first.
     let mut seen = Vec::new();
     for max_iter in 0..=full.iterations + 1 {
         let kind = match p.solve_with(max_iter) {
@@ -369,9 +372,9 @@ fn truncated_solves_end_with_the_right_status() {
         ["limit", "almost", "solved"],
         "statuses in order of the iteration limit"
     );
-    // One short of the full run is not enough to be Solved.
+    // One step short of the full run is not enough to be Solved.
     assert!(!matches!(
-        p.solve_with(full.iterations),
+        p.solve_with(full.iterations - 1),
         Ok(Outcome {
             status: Status::Solved,
             ..
