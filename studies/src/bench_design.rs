@@ -1,4 +1,4 @@
-//! `skein bench-design`: time the gain designer over formation sizes and graphs.
+//! `skein bench-design`: time the gain designer over formation sizes, shapes and graphs.
 //!
 //! Every case runs in a child process (this binary, `bench-design --case SPEC`) so that the
 //! peak resident memory (VmHWM from /proc/self/status) belongs to that case alone, and a
@@ -8,6 +8,8 @@ use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
+
+use std::fmt::Write as _;
 
 use anyhow::{bail, Context};
 use clap::Args;
@@ -23,6 +25,17 @@ pub struct BenchArgs {
     /// Agent counts for the complete graphs.
     #[arg(long, value_delimiter = ',', default_value = "5,10,20,30,50")]
     pub complete_sizes: Vec<usize>,
+    /// Point clouds for the 6-NN cases (see `shape_points`): knn6 (a box half as tall as
+    /// wide, the historical rows), cube, slab, shell, clustered.
+    #[arg(long, value_delimiter = ',', default_value = "knn6")]
+    pub shapes: Vec<String>,
+    /// Give every design this time limit, seconds (the best certified gain when it runs out).
+    #[arg(long)]
+    pub time_limit: Option<f64>,
+    /// Also write every case's formation as a TOML file into this directory (for
+    /// `skein design`).
+    #[arg(long)]
+    pub formations: Option<PathBuf>,
     /// Methods to run on every case (auto, split, ipm, monolithic).
     #[arg(long, value_delimiter = ',', default_value = "ipm")]
     pub methods: Vec<String>,
@@ -35,7 +48,7 @@ pub struct BenchArgs {
     /// Where to write the results as JSON.
     #[arg(long, default_value = "bench-design.json")]
     pub json: PathBuf,
-    /// Internal: run one case (`knn6:N:METHOD` or `complete:N:METHOD`) and print JSON.
+    /// Internal: run one case (`SHAPE:N:METHOD[:LIMIT_S]` or `complete:N:METHOD`) and print JSON.
     #[arg(long, hide = true)]
     pub case: Option<String>,
 }
@@ -56,28 +69,148 @@ pub fn random_points(n: usize, seed: u64) -> Vec<[f64; 3]> {
         .collect()
 }
 
-fn formation(kind: &str, n: usize) -> anyhow::Result<Formation> {
-    let pts = random_points(n, 2024);
-    Ok(match kind {
-        "knn6" => Formation::knn(&format!("rand{n}-knn6"), pts, 6.min(n - 1))?,
-        "complete" => Formation::complete(&format!("rand{n}-complete"), pts)?,
-        _ => bail!("unknown case kind {kind}"),
+/// The 6-NN point clouds, about one agent per m^3 (the slab and the shell per m^2 of a
+/// 1 m thick layer), fixed seed per (shape, n):
+/// - `knn6`: a box half as tall as wide (the rows recorded before the shapes existed);
+/// - `cube`: uniform in a cube;
+/// - `slab`: a flat 1 m thick layer, as wide as it needs to be;
+/// - `shell`: a 1 m thick spherical shell;
+/// - `clustered`: 80% of the agents in Gaussian clusters of about 50 (sigma 1 m) around
+///   centres spread through a cube, 20% uniform in it, which joins the clusters.
+pub fn shape_points(shape: &str, n: usize) -> Option<Vec<[f64; 3]>> {
+    let mut rng = Lcg::new(shape_seed(shape), n);
+    let nf = n as f64;
+    Some(match shape {
+        "knn6" => return Some(random_points(n, 2024)),
+        "cube" => {
+            let a = 0.5 * nf.cbrt();
+            (0..n)
+                .map(|_| [a * rng.next(), a * rng.next(), a * rng.next()])
+                .collect()
+        }
+        "slab" => {
+            let a = 0.5 * nf.sqrt();
+            (0..n)
+                .map(|_| [a * rng.next(), a * rng.next(), 0.5 * rng.next()])
+                .collect()
+        }
+        "shell" => {
+            // Area 4 pi R^2 = n m^2; radius uniform in the layer, direction uniform.
+            let r0 = (nf / (4.0 * std::f64::consts::PI)).sqrt().max(1.0);
+            (0..n)
+                .map(|_| loop {
+                    let v = [rng.next(), rng.next(), rng.next()];
+                    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                    if len > 1e-3 && len <= 1.0 {
+                        let r = r0 + 0.5 * rng.next();
+                        break [r * v[0] / len, r * v[1] / len, r * v[2] / len];
+                    }
+                })
+                .collect()
+        }
+        "clustered" => {
+            let a = 0.5 * nf.cbrt() * 1.5;
+            let clusters = (n / 50).max(2);
+            let centres: Vec<[f64; 3]> = (0..clusters)
+                .map(|_| [0.7 * a * rng.next(), 0.7 * a * rng.next(), 0.7 * a * rng.next()])
+                .collect();
+            (0..n)
+                .map(|i| {
+                    if i % 5 == 4 {
+                        [a * rng.next(), a * rng.next(), a * rng.next()]
+                    } else {
+                        let c = centres[i % clusters];
+                        [c[0] + rng.gauss(), c[1] + rng.gauss(), c[2] + rng.gauss()]
+                    }
+                })
+                .collect()
+        }
+        _ => return None,
     })
+}
+
+fn shape_seed(shape: &str) -> u64 {
+    shape
+        .bytes()
+        .fold(2024u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64))
+}
+
+/// The same 64-bit LCG as `random_points`, uniform on [-1, 1).
+struct Lcg(u64);
+
+impl Lcg {
+    fn new(seed: u64, n: usize) -> Lcg {
+        Lcg(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ n as u64)
+    }
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+    /// Standard normal (Box-Muller).
+    fn gauss(&mut self) -> f64 {
+        let u = 0.5 * (self.next() + 1.0);
+        let v = 0.5 * (self.next() + 1.0);
+        (-2.0 * (1.0 - u).ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+}
+
+pub fn formation(kind: &str, n: usize) -> anyhow::Result<Formation> {
+    if kind == "complete" {
+        return Ok(Formation::complete(
+            &format!("rand{n}-complete"),
+            random_points(n, 2024),
+        )?);
+    }
+    let Some(pts) = shape_points(kind, n) else {
+        bail!("unknown case kind {kind} (expected complete, knn6, cube, slab, shell or clustered)")
+    };
+    let name = if kind == "knn6" {
+        format!("rand{n}-knn6")
+    } else {
+        format!("{kind}{n}-knn6")
+    };
+    Ok(Formation::knn(&name, pts, 6.min(n - 1))?)
+}
+
+/// The formation as a TOML file `skein design` reads (explicit edges, so the file is the
+/// case whatever the loader's k-NN tie-breaking).
+pub fn formation_toml(f: &Formation) -> String {
+    let mut s = format!("name = \"{}\"\npoints = [\n", f.name);
+    for p in &f.points {
+        let _ = writeln!(s, "  [{:?}, {:?}, {:?}],", p[0], p[1], p[2]);
+    }
+    s.push_str("]\nedges = [\n");
+    for e in &f.edges {
+        let _ = writeln!(s, "  [{}, {}],", e.0, e.1);
+    }
+    s.push_str("]\n");
+    s
 }
 
 fn run_case(spec: &str) -> anyhow::Result<Value> {
     let parts: Vec<&str> = spec.split(':').collect();
-    if parts.len() != 3 {
-        bail!("case must be KIND:N:METHOD, got {spec}");
+    if !(3..=4).contains(&parts.len()) {
+        bail!("case must be KIND:N:METHOD[:LIMIT_S], got {spec}");
     }
     let n: usize = parts[1].parse().context("N")?;
     let method: Method = parts[2].parse().map_err(|e: String| anyhow::anyhow!(e))?;
+    let time_limit = match parts.get(3) {
+        Some(s) => {
+            let v: f64 = s.parse().context("LIMIT_S")?;
+            Some(Duration::try_from_secs_f64(v).context("LIMIT_S")?)
+        }
+        None => None,
+    };
     let f = formation(parts[0], n)?;
     let start = Instant::now();
     let result = design(
         &f,
         &DesignOptions {
             method,
+            time_limit,
             ..DesignOptions::default()
         },
     );
@@ -91,6 +224,7 @@ fn run_case(spec: &str) -> anyhow::Result<Value> {
                 "case": spec, "kind": parts[0], "n": n, "edges": f.edges.len(), "method": r.method.as_str(),
                 "ok": true, "time_s": time, "cpu_s": cpu, "solve_s": r.solve_time, "peak_mb": peak_mb,
                 "lambda_min": r.lambda_min(),
+                "bound": r.bound, "gap": r.gap(), "limited": r.limited,
                 "iterations": r.solves.iter().map(|s| s.iterations).collect::<Vec<_>>(),
                 "status": r.solves.iter().map(|s| s.status.clone()).collect::<Vec<_>>(),
                 "phases": r.solves.iter().map(|s| json!({
@@ -146,14 +280,35 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let mut cases = Vec::new();
-    for (kind, sizes) in [("complete", &a.complete_sizes), ("knn6", &a.knn_sizes)] {
+    let mut kinds = vec![("complete".to_string(), &a.complete_sizes)];
+    for shape in &a.shapes {
+        if shape_points(shape, 3).is_none() {
+            bail!("unknown shape {shape} (expected knn6, cube, slab, shell or clustered)");
+        }
+        kinds.push((shape.clone(), &a.knn_sizes));
+    }
+    let limit = a.time_limit.map(|s| format!(":{s}")).unwrap_or_default();
+    for (kind, sizes) in &kinds {
         for &n in sizes.iter() {
+            if let Some(dir) = &a.formations {
+                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+                let f = formation(kind, n)?;
+                let path = dir.join(format!("{}.toml", f.name));
+                std::fs::write(&path, formation_toml(&f))
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
             let mut methods = a.methods.clone();
             if n <= a.split_up_to && !methods.iter().any(|m| m == "split") {
                 methods.push("split".into());
             }
             for m in methods {
-                cases.push(format!("{kind}:{n}:{m}"));
+                // Limits are for the interior-point solver only.
+                let lim = if m == "split" || m == "monolithic" {
+                    ""
+                } else {
+                    limit.as_str()
+                };
+                cases.push(format!("{kind}:{n}:{m}{lim}"));
             }
         }
     }
@@ -164,8 +319,8 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         cases.len()
     );
     println!(
-        "{:<10} {:>5} {:>6} {:>10} {:>10} {:>10} {:>9} {:>9} {:>12}  status",
-        "graph", "n", "edges", "method", "wall s", "cpu s", "iters", "peak MB", "lambda_min"
+        "{:<10} {:>5} {:>6} {:>10} {:>10} {:>10} {:>9} {:>9} {:>12} {:>8}  status",
+        "graph", "n", "edges", "method", "wall s", "cpu s", "iters", "peak MB", "lambda_min", "gap"
     );
     let mut results = Vec::new();
     for spec in &cases {
@@ -255,8 +410,17 @@ fn print_row(spec: &str, v: &Value) {
             .to_string()
     };
     let parts: Vec<&str> = spec.split(':').collect();
+    let gap = v
+        .get("gap")
+        .and_then(Value::as_f64)
+        .map(|g| format!("{g:.1e}"))
+        .unwrap_or_default();
+    let status = match v.get("limited").and_then(Value::as_str) {
+        Some(l) => format!("{status} ({l})"),
+        None => status,
+    };
     println!(
-        "{:<10} {:>5} {:>6} {:>10} {:>10.3} {:>10.2} {:>9} {:>9.0} {:>12.7}  {}",
+        "{:<10} {:>5} {:>6} {:>10} {:>10.3} {:>10.2} {:>9} {:>9.0} {:>12.7} {:>8}  {}",
         parts.first().unwrap_or(&""),
         parts.get(1).unwrap_or(&""),
         v.get("edges")
@@ -271,6 +435,7 @@ fn print_row(spec: &str, v: &Value) {
         iters,
         num("peak_mb"),
         num("lambda_min"),
+        gap,
         status
     );
 }
