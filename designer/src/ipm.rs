@@ -129,7 +129,8 @@ impl Reduce<'_> {
         out.push(v[self.k]);
         out
     }
-    /// T^T M T for symmetric M (full space).
+    /// T^T M T for symmetric M (full space), one output column at a time (in parallel),
+    /// so only M and the result exist at once; M is freed before the caller factorises.
     fn sandwich(&self, m: Mat<f64>) -> Mat<f64> {
         let Some(cols) = self.cols else { return m };
         let md = self.dim();
@@ -142,23 +143,20 @@ impl Reduce<'_> {
                 &t_col
             }
         };
-        // M T, column by column (columns of T are short).
-        let mut mt = Mat::<f64>::zeros(full, md);
-        for c in 0..md {
-            for &(i, v) in col_of(c) {
-                let src = m.col_as_slice(i);
-                let dst = mt.col_as_slice_mut(c);
-                dst.iter_mut().zip(src).for_each(|(d, s)| *d += v * s);
-            }
-        }
-        drop(m);
         let mut out = Mat::<f64>::zeros(md, md);
-        for c in 0..md {
-            let col = mt.col_as_slice(c);
-            for r in 0..md {
-                out[(r, c)] = col_of(r).iter().map(|&(i, v)| v * col[i]).sum();
+        out.par_col_chunks_mut(1).enumerate().for_each(|(c, mut dst)| {
+            // M T[:, c] (columns of T are short), then T^T of it.
+            let mut mt = vec![0.0; full];
+            for &(i, v) in col_of(c) {
+                mt.iter_mut()
+                    .zip(m.col_as_slice(i))
+                    .for_each(|(d, s)| *d += v * s);
             }
-        }
+            for r in 0..md {
+                dst[(r, 0)] = col_of(r).iter().map(|&(i, v)| v * mt[i]).sum();
+            }
+        });
+        drop(m);
         out
     }
     /// E T.
@@ -785,48 +783,47 @@ fn apply_a(p: &Problem, vs: &[Mat<c64>]) -> Vec<f64> {
 }
 
 /// The Schur matrix M_kl = sum_b Re tr(A_k X_b A_l S_b^{-1}) with projected X~, Y~.
+/// Built in place: each edge's columns get the rows of edges f <= e (the upper triangle),
+/// then the lower triangle is mirrored, so the m x m matrix exists once (at n = 2000 with
+/// a 6-NN graph it is 1.7 GB).
 fn schur_matrix(p: &Problem, xt: &[Mat<c64>], yt: &[Mat<c64>]) -> Mat<f64> {
     let nv = p.patterns.len();
-    let ne = p.edges.len();
-    let k = ne * nv;
+    let k = p.edges.len() * nv;
     let m = k + 1;
-    let mut data = vec![0.0f64; m * m]; // column-major
+    let mut out = Mat::<f64>::zeros(m, m);
     for (b, (x, yy)) in xt.iter().zip(yt).enumerate() {
         let active = &p.blocks[b].active;
-        // Columns of edge e (nv of them), rows of edges f <= e.
-        data[..k * m]
-            .par_chunks_mut(nv * m)
-            .enumerate()
-            .for_each(|(e, cols)| {
-                if !active[e] {
-                    return;
+        // Columns of edge e (nv of them), rows of edges f <= e. The last chunk is t's.
+        out.par_col_chunks_mut(nv).enumerate().for_each(|(e, mut cols)| {
+            if e >= p.edges.len() || !active[e] {
+                return;
+            }
+            let (i, j) = p.edges[e];
+            let (xi, xj) = (x.col_as_slice(i), x.col_as_slice(j));
+            let (yi, yj) = (yy.col_as_slice(i), yy.col_as_slice(j));
+            for f in 0..=e {
+                if !active[f] {
+                    continue;
                 }
-                let (i, j) = p.edges[e];
-                let (xi, xj) = (x.col_as_slice(i), x.col_as_slice(j));
-                let (yi, yj) = (yy.col_as_slice(i), yy.col_as_slice(j));
-                for f in 0..=e {
-                    if !active[f] {
-                        continue;
-                    }
-                    let (pp, q) = p.edges[f];
-                    // X~[e, f] (rows i, j; cols p, q) = conj of columns i, j at p, q.
-                    let xef = [[xi[pp].conj(), xi[q].conj()], [xj[pp].conj(), xj[q].conj()]];
-                    // S^{-1}[f, e] (rows p, q; cols i, j)
-                    let yfe = [[yi[pp], yj[pp]], [yi[q], yj[q]]];
-                    for (s2, ml) in p.patterns.iter().enumerate() {
-                        // Z = xef * ml * yfe
-                        let z = mul2(&mul2(&xef, ml), &yfe);
-                        for (s1, mk) in p.patterns.iter().enumerate() {
-                            let v = (mk[0][0] * z[0][0]
-                                + mk[0][1] * z[1][0]
-                                + mk[1][0] * z[0][1]
-                                + mk[1][1] * z[1][1])
-                                .re;
-                            cols[s1 * m + f * nv + s2] += v;
-                        }
+                let (pp, q) = p.edges[f];
+                // X~[e, f] (rows i, j; cols p, q) = conj of columns i, j at p, q.
+                let xef = [[xi[pp].conj(), xi[q].conj()], [xj[pp].conj(), xj[q].conj()]];
+                // S^{-1}[f, e] (rows p, q; cols i, j)
+                let yfe = [[yi[pp], yj[pp]], [yi[q], yj[q]]];
+                for (s2, ml) in p.patterns.iter().enumerate() {
+                    // Z = xef * ml * yfe
+                    let z = mul2(&mul2(&xef, ml), &yfe);
+                    for (s1, mk) in p.patterns.iter().enumerate() {
+                        let v = (mk[0][0] * z[0][0]
+                            + mk[0][1] * z[1][0]
+                            + mk[1][0] * z[0][1]
+                            + mk[1][1] * z[1][1])
+                            .re;
+                        cols[(f * nv + s2, s1)] += v;
                     }
                 }
-            });
+            }
+        });
         // The t row/column: M_kt = -Re tr(M_k X~ Y~), M_tt = Re tr(X~ Y~).
         let wmat = x * yy;
         for (e, &(i, j)) in p.edges.iter().enumerate() {
@@ -834,33 +831,28 @@ fn schur_matrix(p: &Problem, xt: &[Mat<c64>], yt: &[Mat<c64>]) -> Mat<f64> {
                 continue;
             }
             for (s, pat) in p.patterns.iter().enumerate() {
-                data[(e * nv + s) * m + k] -= edge_trace(pat, &wmat, i, j);
+                out[(e * nv + s, k)] -= edge_trace(pat, &wmat, i, j);
             }
         }
-        data[k * m + k] += (0..p.n).map(|i| wmat[(i, i)].re).sum::<f64>();
+        out[(k, k)] += (0..p.n).map(|i| wmat[(i, i)].re).sum::<f64>();
     }
-    // Mirror the lower triangle (rows f <= e were filled in column e) and the t row.
-    let mut out = Mat::<f64>::zeros(m, m);
-    for col in 0..m {
-        for row in 0..m {
-            let v = if col < k && row < k {
-                if row <= col {
-                    data[col * m + row]
-                } else {
-                    data[row * m + col]
+    mirror_upper(&mut out);
+    out
+}
+
+/// a[i, j] = a[j, i] for i > j, in tiles so both sides stay in cache.
+fn mirror_upper(a: &mut Mat<f64>) {
+    const TILE: usize = 64;
+    let m = a.nrows();
+    for jb in (0..m).step_by(TILE) {
+        for ib in (jb..m).step_by(TILE) {
+            for j in jb..(jb + TILE).min(m) {
+                for i in ib.max(j + 1)..(ib + TILE).min(m) {
+                    a[(i, j)] = a[(j, i)];
                 }
-            } else if col < k {
-                // row == k
-                data[col * m + k]
-            } else if row < k {
-                data[row * m + k]
-            } else {
-                data[k * m + k]
-            };
-            out[(row, col)] = v;
+            }
         }
     }
-    out
 }
 
 /// Split sorted column starts into about 16 contiguous groups.
@@ -976,13 +968,37 @@ fn lanczos_min(n: usize, op: impl Fn(&Mat<c64>) -> Mat<c64>) -> f64 {
 
 /// Cholesky factor of a symmetric positive (semi)definite matrix, adding a diagonal shift
 /// 1e-14, 1e-12, ... times the largest diagonal entry until it succeeds, up to `max_rel`.
-fn regularised_llt(a: &mut Mat<f64>, max_rel: f64) -> Option<Mat<f64>> {
+/// In place: L is returned in the lower triangle of `a` (nothing reads the strict upper
+/// triangle), so a KKT matrix of gigabytes is not copied. A failed attempt is undone from
+/// the upper triangle, which holds a's entries (a is symmetric), and from a saved band next
+/// to the diagonal: faer's blocked factorisation leaves the upper triangle alone except
+/// inside its small diagonal base blocks (64 wide; `BAND` is a margin over that), where its
+/// SIMD kernel may write (its own Llt zeroes the upper triangle afterwards). The test
+/// below checks the undo on a matrix larger than the band.
+fn regularised_llt(mut a: Mat<f64>, max_rel: f64) -> Option<Mat<f64>> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
+    const BAND: usize = 256;
     let m = a.nrows();
-    let dmax = (0..m).map(|i| a[(i, i)].abs()).fold(0.0, f64::max).max(1e-300);
+    // band[j][d] = a[j + d, j]: the diagonal and the BAND - 1 subdiagonals, by column.
+    let band: Vec<Vec<f64>> = (0..m)
+        .map(|j| (j..(j + BAND).min(m)).map(|i| a[(i, j)]).collect())
+        .collect();
+    let dmax = (0..m).fold(0.0f64, |d, i| d.max(a[(i, i)].abs())).max(1e-300);
+    let par = faer::get_global_parallelism();
+    let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(m, par, Default::default()));
     let mut reg = 0.0;
     loop {
-        if let Ok(f) = a.llt(Side::Lower) {
-            return Some(f.L().to_owned());
+        let ok = cholesky_in_place(
+            a.as_mut(),
+            Default::default(),
+            par,
+            MemStack::new(&mut mem),
+            Default::default(),
+        )
+        .is_ok();
+        if ok {
+            return Some(a);
         }
         // An infinite diagonal would make every shift infinite and never exceed the limit.
         if !dmax.is_finite() {
@@ -992,8 +1008,14 @@ fn regularised_llt(a: &mut Mat<f64>, max_rel: f64) -> Option<Mat<f64>> {
         if next > max_rel * dmax {
             return None;
         }
-        for i in 0..m {
-            a[(i, i)] += next - reg;
+        for (j, col) in band.iter().enumerate() {
+            for (d, &v) in col.iter().enumerate() {
+                a[(j + d, j)] = v;
+            }
+            for i in j + col.len()..m {
+                a[(i, j)] = a[(j, i)];
+            }
+            a[(j, j)] += next;
         }
         reg = next;
     }
@@ -1046,7 +1068,7 @@ impl Kkt {
         }
         // M is positive definite in exact arithmetic; near the optimum rounding can break
         // that, and a tiny diagonal shift keeps the direction usable.
-        let l = regularised_llt(&mut schur, 1e-6).ok_or(DesignError::Numerical {
+        let l = regularised_llt(schur, 1e-6).ok_or(DesignError::Numerical {
             block,
             what: "the Schur complement matrix is not positive definite",
         })?;
@@ -1081,7 +1103,7 @@ impl Kkt {
         }
         // Rows beyond the generic dependencies (a special graph) make E M^{-1} E^T singular;
         // the consistent system still solves with a small shift.
-        let l2 = regularised_llt(&mut g, 1e-8).ok_or(DesignError::RankDeficient { block })?;
+        let l2 = regularised_llt(g, 1e-8).ok_or(DesignError::RankDeficient { block })?;
         Ok(Kkt { l, u, l2, rho, rows })
     }
 
@@ -1123,13 +1145,50 @@ mod tests {
     /// indefinite one, and gives up on an infinite diagonal instead of shifting forever.
     #[test]
     fn regularised_llt_absorbs_singular_and_refuses_the_rest() {
-        let mut singular = Mat::<f64>::from_fn(2, 2, |_, _| 1.0);
-        assert!(regularised_llt(&mut singular, 1e-8).is_some());
-        let mut indefinite = Mat::<f64>::from_fn(2, 2, |i, j| if i == j { 1.0 } else { 2.0 });
-        assert!(regularised_llt(&mut indefinite, 1e-8).is_none());
+        let singular = Mat::<f64>::from_fn(2, 2, |_, _| 1.0);
+        assert!(regularised_llt(singular, 1e-8).is_some());
+        let indefinite = Mat::<f64>::from_fn(2, 2, |i, j| if i == j { 1.0 } else { 2.0 });
+        assert!(regularised_llt(indefinite, 1e-8).is_none());
         // Overflowed data, as from iterates that blew up: without the guard every shift
         // is infinite, never exceeds max_rel * inf, and the loop never ends.
-        let mut infinite = Mat::<f64>::from_fn(2, 2, |i, j| if i == j { f64::INFINITY } else { f64::NAN });
-        assert!(regularised_llt(&mut infinite, 1e-8).is_none());
+        let infinite = Mat::<f64>::from_fn(2, 2, |i, j| if i == j { f64::INFINITY } else { f64::NAN });
+        assert!(regularised_llt(infinite, 1e-8).is_none());
+    }
+
+    /// The factor is computed in place, and a failed attempt is undone correctly: on a
+    /// singular 600 x 600 matrix (larger than the saved band, so both halves of the undo
+    /// run) the factor of the first shift that works satisfies L L^T = A + shift I.
+    #[test]
+    fn in_place_factor_with_retries_is_the_factor_of_the_shifted_matrix() {
+        let (m, r) = (600, 400);
+        let mut s = 1u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let b = Mat::<f64>::from_fn(m, r, |_, _| next());
+        for (a, singular) in [
+            (&b * b.transpose(), true),
+            (&b * b.transpose() + Mat::<f64>::identity(m, m), false),
+        ] {
+            let l = regularised_llt(a.clone(), 1e-6).expect("factorises");
+            let lower = Mat::<f64>::from_fn(m, m, |i, j| if i >= j { l[(i, j)] } else { 0.0 });
+            let back = &lower * lower.transpose();
+            let scale = (0..m).fold(0.0f64, |d, i| d.max(a[(i, i)]));
+            let shift = back[(0, 0)] - a[(0, 0)];
+            for j in 0..m {
+                for i in 0..m {
+                    let want = a[(i, j)] + if i == j { shift } else { 0.0 };
+                    assert!((back[(i, j)] - want).abs() < 1e-9 * scale, "({i}, {j})");
+                }
+            }
+            if singular {
+                assert!(shift > 0.0, "a rank-{r} matrix needs a shift");
+            } else {
+                assert!(shift.abs() < 1e-9 * scale, "no shift needed, got {shift}");
+            }
+        }
     }
 }
