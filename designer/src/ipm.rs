@@ -228,6 +228,9 @@ pub const MAX_ITER: u32 = 80;
 /// Fraction of the way to the boundary of the PSD cone a step may go.
 const STEP_FRACTION: f64 = 0.98;
 const LANCZOS_STEPS: usize = 40;
+/// Step reduction while the checked point is outside the cone: a Cholesky factorisation
+/// per try is cheap next to the KKT system, so fine steps lose little length.
+const BACKTRACK: f64 = 0.9;
 
 fn c(re: f64) -> c64 {
     c64::new(re, 0.0)
@@ -514,24 +517,36 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
         ap = (STEP_FRACTION * ap).min(1.0);
         ad = (STEP_FRACTION * ad).min(1.0);
 
-        // Confirm the steps by factorising; Lanczos may overestimate the boundary.
-        let mut new_x: Vec<Mat<c64>>;
+        // Confirm the steps by factorising. The Ritz value of 40 Lanczos steps can
+        // overestimate the distance to the boundary a lot (n > 80), and a step that is
+        // merely inside the cone can then end within a hair of its boundary: the next steps
+        // are tiny for a dozen iterations (traced on a 200-agent shell, BENCHMARKS.md). So
+        // the point checked is the one at 1 / STEP_FRACTION of the step: if it is inside,
+        // the step really keeps its 2% margin.
+        let margin = 1.0 / STEP_FRACTION;
+        let new_x: Vec<Mat<c64>>;
         loop {
-            new_x = (0..nb)
-                .map(|b| &xs[b] + &dx[b] * faer::Scale(c64::new(ap, 0.0)))
-                .collect();
-            if new_x.iter().all(|x| x.llt(Side::Lower).is_ok()) || ap < 1e-12 {
+            let inside = (0..nb).all(|b| {
+                (&xs[b] + &dx[b] * faer::Scale(c64::new(margin * ap, 0.0)))
+                    .llt(Side::Lower)
+                    .is_ok()
+            });
+            if inside || ap < 1e-12 {
+                new_x = (0..nb)
+                    .map(|b| &xs[b] + &dx[b] * faer::Scale(c64::new(ap, 0.0)))
+                    .collect();
                 break;
             }
-            ap *= 0.7;
+            ap *= BACKTRACK;
         }
-        let mut new_y: Vec<f64>;
+        let new_y: Vec<f64>;
         loop {
-            new_y = (0..m).map(|i| y[i] + ad * dy[i]).collect();
-            if (0..nb).all(|b| slack(p, b, &new_y).llt(Side::Lower).is_ok()) || ad < 1e-12 {
+            let probe: Vec<f64> = (0..m).map(|i| y[i] + margin * ad * dy[i]).collect();
+            if (0..nb).all(|b| slack(p, b, &probe).llt(Side::Lower).is_ok()) || ad < 1e-12 {
+                new_y = (0..m).map(|i| y[i] + ad * dy[i]).collect();
                 break;
             }
-            ad *= 0.7;
+            ad *= BACKTRACK;
         }
         times[2] += td.elapsed().as_secs_f64();
         it += 1;
