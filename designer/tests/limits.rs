@@ -131,7 +131,11 @@ fn an_iteration_capped_design_returns_a_checked_gain_below_the_optimum() {
             }) => {
                 assert_eq!(iterations, k);
                 assert!(["xy", "z"].contains(&block));
-                assert!(!(lambda > MIN_LAMBDA), "refused a positive lambda {lambda}");
+                // NaN (a failed eigensolve) must count as refused too.
+                assert!(
+                    lambda.is_nan() || lambda <= MIN_LAMBDA,
+                    "refused a positive lambda {lambda}"
+                );
                 assert!(limit.contains(&format!("{k} iterations")), "{limit}");
             }
             Err(e) => panic!("cap {k}: {e}"),
