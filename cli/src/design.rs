@@ -67,7 +67,7 @@ pub fn parse_duration(s: &str) -> Result<Duration, String> {
         .parse()
         .map_err(|_| format!("`{s}` is not a duration: use a number with s, m or h (90s, 5m, 1.5h)"))?;
     let secs = v * unit;
-    if !(secs.is_finite() && secs >= 0.0 && secs < 1e9) {
+    if !(secs.is_finite() && (0.0..1e9).contains(&secs)) {
         return Err(format!(
             "`{s}` is not a usable duration: it must be >= 0 and finite"
         ));
