@@ -222,6 +222,8 @@ pub const TOL: f64 = 1e-10;
 /// Primal residual |b - A(X) - E^T w|: X only certifies the bound, y (always feasible after
 /// the final equality clean-up) is the answer, so this can be looser.
 const TOL_PRIMAL: f64 = 1e-7;
+/// Largest primal residual of an iterate kept as the `AlmostSolved` answer.
+const TOL_BEST_PRIMAL: f64 = 1e-5;
 /// Stop with `AlmostSolved` if progress stalls below this gap.
 pub const TOL_ALMOST: f64 = 1e-7;
 pub const MAX_ITER: u32 = 80;
@@ -394,7 +396,11 @@ pub fn solve(p: &Problem, progress: Progress) -> Result<Outcome, DesignError> {
                 last_iter.as_secs_f64()
             );
         }
-        if dinf < 1e-9 && pinf < 1e-6 && rel_gap < 1e-6 {
+        // A usable answer: the dual iterate (the gain) meets the equalities and the gap is
+        // small; the primal residual only qualifies the certificate. Near the optimum it can
+        // grow from rounding in the Schur system: cube1000-knn6's z block ended at gap 3e-11
+        // with it stuck at 1.5e-6, and a gate of 1e-6 threw that solve away as `Stalled`.
+        if dinf < 1e-9 && pinf < TOL_BEST_PRIMAL && rel_gap < 1e-6 {
             best = Some((y.clone(), rel_gap, bound, pinf));
         }
         if rel_gap < TOL && pinf < TOL_PRIMAL && dinf < TOL {
