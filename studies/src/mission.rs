@@ -71,6 +71,20 @@ pub fn execute(spec: MissionSpec) -> anyhow::Result<Summary> {
     Ok(outcome.summary)
 }
 
+/// The designer's options a scenario's `[design]` asks for.
+pub fn design_options(scenario: &Scenario) -> anyhow::Result<DesignOptions> {
+    let d = &scenario.design;
+    Ok(DesignOptions {
+        normalisation: d
+            .normalisation
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("{}: design.normalisation: {e}", scenario.path.display()))?,
+        scale_gain: d.scale_gain,
+        vertical_gain: d.vertical_gain,
+        ..DesignOptions::default()
+    })
+}
+
 /// Design gains for `formation` and write them to `out`; returns the printable report.
 pub fn design_to(
     formation: &skein_config::Formation,
@@ -114,15 +128,16 @@ pub fn resolve_gains(
             file.reshapes.len()
         );
     }
+    let opts = design_options(scenario)?;
     for f in scenario.formations.iter().skip(1) {
         let spinner =
             skein_deploy::progress::Spinner::new(format!("designing gains for reshape `{}` (SDP)", f.name));
-        let d = design(f, &DesignOptions::default());
+        let d = design(f, &opts);
         spinner.finish();
         let d = d.with_context(|| format!("designing gains for the reshape to `{}`", f.name))?;
         if d.gains.normalisation != file.normalisation {
             anyhow::bail!(
-                "{}: its normalisation `{}` differs from the designer's default `{}`, which the reshape gains use",
+                "{}: its normalisation `{}` differs from the scenario's `[design]` `{}`, which the reshape gains use",
                 base.display(),
                 file.normalisation,
                 d.gains.normalisation
@@ -168,7 +183,7 @@ fn resolve_base_gains(
         }
         None => {
             let p = out.join("gains.json");
-            let report = design_to(&scenario.formation, &DesignOptions::default(), &p)
+            let report = design_to(&scenario.formation, &design_options(scenario)?, &p)
                 .with_context(|| format!("designing gains for {}", scenario.formation_path.display()))?;
             if progress {
                 println!(

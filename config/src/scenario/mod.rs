@@ -22,11 +22,13 @@
 //! yaw = "random"                 # or degrees, the same for every agent
 //! range_m = 3.0                  # optional: neighbours farther away are not measured
 //! dropout = 0.0                  # probability that one neighbour is missing from one measurement
+//! imu = { accel_bias = 0.05 }    # optional: each agent's vertical from its own simulated IMU
 //! [mocap]                        # the fake Vicon (source = "vicon"); faults in docs/SIMULATOR.md
 //! rate_hz = 100.0
 //! noise_std = 0.0005
 //! [disturbance]                  # wind, downwash, and test instruments that perturb u
 //! command_rotation_deg = 0.0
+//! per_agent = true               # each agent its own, time-varying scale and rotation
 //! [avoidance]                    # in each agent, from its own measurements (docs/SAFETY.md)
 //! enabled = true
 //! mode = "cylinder"              # exact boundary direction; "grid" (authors' 50 headings); "sphere" (3D)
@@ -43,6 +45,11 @@
 //! [clock]
 //! mode = "lockstep"              # or "realtime"
 //! rate_hz = 50.0
+//! [agent]
+//! vertical_term = true           # false: the paper's law (2) exactly
+//! [design]                       # gains designed at launch (no `gains` file)
+//! normalisation = "trace"        # or "max-entry", "flown" (the authors' experiment code)
+//! scale_gain = 0.2               # k_d = scale_gain * lambda_min (flown: 0.3)
 //! [mission]
 //! takeoff_height = 0.7
 //! landing = "ordered"            # lowest first, to clear spots; or "straight"
@@ -62,6 +69,7 @@ mod agent;
 mod avoidance;
 mod check;
 mod clock;
+mod design;
 mod disturbance;
 mod faults;
 mod maneuvers;
@@ -87,12 +95,13 @@ use check::positive;
 pub use agent::AgentOptions;
 pub use avoidance::{Avoidance, AvoidanceMode, Escape};
 pub use clock::{Clock, ClockMode};
+pub use design::{DesignSettings, NORMALISATIONS};
 pub use disturbance::{CommandScale, Disturbance, Downwash, Wind};
 pub use faults::{Fault, OperatorFault};
 pub use maneuvers::{default_leaders, Feedforward, Maneuver, ManeuverKind, Path3, Steering, Trigger};
 pub use mission::{Landing, Mission};
 pub use mocap::{Mocap, Occlusion, OcclusionStyle, Window};
-pub use sensing::{Sensing, SensingFrame, SensingSource, Yaw};
+pub use sensing::{Imu, Sensing, SensingFrame, SensingSource, Yaw};
 pub use start::Start;
 pub use vehicle::{FirmwareKind, Quadrotor, Vehicle, VehicleModel};
 
@@ -114,6 +123,8 @@ pub struct Scenario {
     pub clock: Clock,
     pub mission: Mission,
     pub agent: AgentOptions,
+    /// `[design]`: how gains are designed when no gains file is named.
+    pub design: DesignSettings,
     /// Formation error below which a run counts as converged (default 0.01 = 1%).
     pub converged_threshold: f64,
     /// Scripted faults, in the order written.
@@ -153,6 +164,8 @@ struct Raw {
     mission: mission::RawMission,
     #[serde(default)]
     agent: agent::RawAgent,
+    #[serde(default)]
+    design: design::RawDesign,
     #[serde(default = "d_threshold")]
     converged_threshold: f64,
     #[serde(default)]
@@ -224,6 +237,7 @@ impl Scenario {
             clock: raw.clock.check(path)?,
             mission: raw.mission.check(path)?,
             agent: raw.agent.check(path)?,
+            design: raw.design.check(path)?,
             converged_threshold: positive(path, "converged_threshold", raw.converged_threshold)?,
             faults: faults::check(path, raw.faults)?,
             formations,
