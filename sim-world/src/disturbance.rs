@@ -4,7 +4,7 @@
 //! the paper's robustness claims; the agent never knows they are there.
 
 use nalgebra::Vector3;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use skein_config::scenario::{Disturbance, Downwash, Wind};
@@ -75,22 +75,91 @@ pub fn downwash(cfg: &Downwash, pos: &[[f64; 3]], mass: &[f64], active: &[bool],
     }
 }
 
-/// The vehicle-side perturbation of a command u (agent frame) at mission time `t_s`.
-pub fn perturb_command(d: &Disturbance, u: [f64; 3], t_s: f64) -> [f64; 3] {
-    let mut u = u;
-    if d.command_rotation_deg != 0.0 {
-        let (s, c) = d.command_rotation_deg.to_radians().sin_cos();
-        u = [c * u[0] - s * u[1], s * u[0] + c * u[1], u[2]];
+/// One agent's own instruments (`disturbance.per_agent`): the period and phase of its
+/// gain on u, and the sign, period and phase of its rotation about z.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Own {
+    scale_period_s: f64,
+    scale_phase: f64,
+    rotation_sign: f64,
+    rotation_period_s: f64,
+    rotation_phase: f64,
+}
+
+/// The vehicle-side perturbation of each agent's command u: rotation about z, a positive
+/// time-varying gain, per-axis saturation. With `per_agent` (the default) each agent has
+/// its own: the paper's "any positive scaling" and "any rotation below 90 degrees" are
+/// claims about each agent's own, time-varying factor and angle.
+#[derive(Debug, Clone)]
+pub struct CommandInstruments {
+    d: Disturbance,
+    own: Vec<Own>,
+}
+
+impl CommandInstruments {
+    /// Seeded per agent on a stream of their own, so other draws do not move.
+    pub fn new(d: &Disturbance, n: usize, seed: u64) -> CommandInstruments {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(6);
+        let tau = 2.0 * std::f64::consts::PI;
+        let period = d.command_scale.as_ref().map_or(1.0, |c| c.period_s);
+        let own = if d.per_agent {
+            (0..n)
+                .map(|_| Own {
+                    // Between half and twice the configured period.
+                    scale_period_s: period * 2f64.powf(rng.gen_range(-1.0..1.0)),
+                    scale_phase: rng.gen_range(0.0..tau),
+                    rotation_sign: if rng.gen_bool(0.5) { 1.0 } else { -1.0 },
+                    rotation_period_s: rng.gen_range(2.0..10.0),
+                    rotation_phase: rng.gen_range(0.0..tau),
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        CommandInstruments { d: d.clone(), own }
     }
-    if let Some(sc) = &d.command_scale {
-        let phase = (2.0 * std::f64::consts::PI * t_s / sc.period_s).sin();
-        let g = sc.min + (sc.max - sc.min) * 0.5 * (1.0 + phase);
-        u = [u[0] * g, u[1] * g, u[2] * g];
+
+    /// Agent `i`'s rotation about z at time `t_s` (degrees): with `per_agent`, between
+    /// half and all of `command_rotation_deg`, in the agent's own direction.
+    pub fn rotation_deg(&self, i: usize, t_s: f64) -> f64 {
+        let deg = self.d.command_rotation_deg;
+        match self.own.get(i) {
+            Some(o) if deg != 0.0 => {
+                let w = (std::f64::consts::TAU * t_s / o.rotation_period_s + o.rotation_phase).sin();
+                o.rotation_sign * deg * (0.75 + 0.25 * w)
+            }
+            _ => deg,
+        }
     }
-    if let Some(lim) = d.command_axis_limit {
-        u = u.map(|x| x.clamp(-lim, lim));
+
+    /// Agent `i`'s gain on u at time `t_s`, in [min, max] of `command_scale`.
+    pub fn scale(&self, i: usize, t_s: f64) -> Option<f64> {
+        let sc = self.d.command_scale.as_ref()?;
+        let (period, phase) = match self.own.get(i) {
+            Some(o) => (o.scale_period_s, o.scale_phase),
+            None => (sc.period_s, 0.0),
+        };
+        let w = (std::f64::consts::TAU * t_s / period + phase).sin();
+        Some(sc.min + (sc.max - sc.min) * 0.5 * (1.0 + w))
     }
-    u
+
+    /// Agent `i`'s command u (its own frame) at mission time `t_s`, perturbed.
+    pub fn apply(&self, i: usize, u: [f64; 3], t_s: f64) -> [f64; 3] {
+        let mut u = u;
+        let deg = self.rotation_deg(i, t_s);
+        if deg != 0.0 {
+            let (s, c) = deg.to_radians().sin_cos();
+            u = [c * u[0] - s * u[1], s * u[0] + c * u[1], u[2]];
+        }
+        if let Some(g) = self.scale(i, t_s) {
+            u = [u[0] * g, u[1] * g, u[2] * g];
+        }
+        if let Some(lim) = self.d.command_axis_limit {
+            u = u.map(|x| x.clamp(-lim, lim));
+        }
+        u
+    }
 }
 
 #[cfg(test)]
@@ -137,12 +206,14 @@ mod tests {
     }
 
     #[test]
-    fn command_instruments() {
+    fn command_instruments_alike() {
         let mut d = Disturbance {
             command_rotation_deg: 90.0,
+            per_agent: false,
             ..Default::default()
         };
-        let u = perturb_command(&d, [1.0, 0.0, 0.5], 0.0);
+        let at = |d: &Disturbance, u: [f64; 3], t: f64| CommandInstruments::new(d, 3, 1).apply(2, u, t);
+        let u = at(&d, [1.0, 0.0, 0.5], 0.0);
         assert!(u[0].abs() < 1e-12 && (u[1] - 1.0).abs() < 1e-12 && u[2] == 0.5);
         d.command_rotation_deg = 0.0;
         d.command_scale = Some(CommandScale {
@@ -150,10 +221,49 @@ mod tests {
             max: 1.0,
             period_s: 4.0,
         });
-        assert!((perturb_command(&d, [1.0, 0.0, 0.0], 1.0)[0] - 1.0).abs() < 1e-12);
-        assert!((perturb_command(&d, [1.0, 0.0, 0.0], 3.0)[0] - 0.2).abs() < 1e-12);
+        assert!((at(&d, [1.0, 0.0, 0.0], 1.0)[0] - 1.0).abs() < 1e-12);
+        assert!((at(&d, [1.0, 0.0, 0.0], 3.0)[0] - 0.2).abs() < 1e-12);
         d.command_scale = None;
         d.command_axis_limit = Some(0.1);
-        assert_eq!(perturb_command(&d, [0.3, -0.05, -0.2], 0.0), [0.1, -0.05, -0.1]);
+        assert_eq!(at(&d, [0.3, -0.05, -0.2], 0.0), [0.1, -0.05, -0.1]);
+    }
+
+    #[test]
+    fn command_instruments_per_agent_differ_and_stay_in_their_bounds() {
+        let d = Disturbance {
+            command_rotation_deg: 80.0,
+            command_scale: Some(CommandScale {
+                min: 0.2,
+                max: 1.5,
+                period_s: 5.0,
+            }),
+            ..Default::default()
+        };
+        assert!(d.per_agent, "per agent is the default");
+        let c = CommandInstruments::new(&d, 8, 3);
+        let mut signs = std::collections::BTreeSet::new();
+        for i in 0..8 {
+            let mut seen = (f64::MAX, f64::MIN);
+            for k in 0..2_000 {
+                let t = k as f64 * 0.01;
+                let deg = c.rotation_deg(i, t);
+                assert!((40.0 - 1e-9..=80.0 + 1e-9).contains(&deg.abs()), "{deg}");
+                let g = c.scale(i, t).unwrap();
+                assert!((0.2 - 1e-12..=1.5 + 1e-12).contains(&g), "{g}");
+                seen = (seen.0.min(deg.abs()), seen.1.max(deg.abs()));
+                // The rotation keeps u's length; the gain scales it.
+                let u = c.apply(i, [0.3, 0.4, 0.0], t);
+                assert!(((u[0] * u[0] + u[1] * u[1]).sqrt() - 0.5 * g).abs() < 1e-12);
+            }
+            assert!(seen.1 - seen.0 > 20.0, "time-varying: {seen:?}");
+            signs.insert(c.rotation_deg(i, 0.0) > 0.0);
+        }
+        assert_eq!(signs.len(), 2, "both directions among 8 agents");
+        assert_ne!(c.scale(0, 1.0), c.scale(1, 1.0), "agents differ");
+        // Seeded: the same draw again.
+        assert_eq!(
+            CommandInstruments::new(&d, 8, 3).apply(5, [1.0, 0.0, 0.0], 2.5),
+            c.apply(5, [1.0, 0.0, 0.0], 2.5)
+        );
     }
 }

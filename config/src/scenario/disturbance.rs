@@ -49,7 +49,7 @@ pub struct CommandScale {
 
 /// Physical disturbances, and test instruments that perturb each agent's command u on the
 /// vehicle side (the agent never knows): they exist to check the paper's robustness claims.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Disturbance {
     pub wind: Option<Wind>,
     pub downwash: Option<Downwash>,
@@ -66,9 +66,29 @@ pub struct Disturbance {
     /// seeded random direction, on the vehicle side only (measurements stay level): the
     /// paper's model of a wrong gravity estimate, "a rotation of the control vector".
     pub command_tilt_deg: f64,
+    /// Each agent gets its own, time-varying instruments (default): its own period and
+    /// phase of `command_scale`, and a rotation about z whose angle varies between half
+    /// and all of `command_rotation_deg`, with a sign of its own. `false`: every agent
+    /// alike, the angle fixed.
+    pub per_agent: bool,
 }
 
-#[derive(Deserialize, Default)]
+impl Default for Disturbance {
+    fn default() -> Self {
+        Disturbance {
+            wind: None,
+            downwash: None,
+            command_rotation_deg: 0.0,
+            command_scale: None,
+            command_axis_limit: None,
+            frame_tilt_deg: 0.0,
+            command_tilt_deg: 0.0,
+            per_agent: true,
+        }
+    }
+}
+
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawDisturbance {
     #[serde(default)]
@@ -85,6 +105,27 @@ pub(super) struct RawDisturbance {
     frame_tilt_deg: f64,
     #[serde(default)]
     command_tilt_deg: f64,
+    #[serde(default = "d_per_agent")]
+    per_agent: bool,
+}
+
+impl Default for RawDisturbance {
+    fn default() -> Self {
+        RawDisturbance {
+            wind: None,
+            downwash: None,
+            command_rotation_deg: 0.0,
+            command_scale: None,
+            command_axis_limit: None,
+            frame_tilt_deg: 0.0,
+            command_tilt_deg: 0.0,
+            per_agent: d_per_agent(),
+        }
+    }
+}
+
+fn d_per_agent() -> bool {
+    true
 }
 
 fn d_gust_tau() -> f64 {
@@ -145,6 +186,7 @@ impl RawDisturbance {
             downwash: d.downwash,
             command_rotation_deg: d.command_rotation_deg,
             command_scale: d.command_scale,
+            per_agent: d.per_agent,
         })
     }
 }
@@ -169,7 +211,7 @@ mod tests {
         let d = parses(&dist(
             "wind={mean=[1,0,0]}\ndownwash={}\ncommand_rotation_deg=-30\n\
              command_scale={min=0.5,max=2,period_s=10}\ncommand_axis_limit=0.3\n\
-             frame_tilt_deg=5\ncommand_tilt_deg=120",
+             frame_tilt_deg=5\ncommand_tilt_deg=120\nper_agent=false",
         ))
         .disturbance;
         assert_eq!(
@@ -194,6 +236,7 @@ mod tests {
                 command_axis_limit: Some(0.3),
                 frame_tilt_deg: 5.0,
                 command_tilt_deg: 120.0,
+                per_agent: false,
             }
         );
     }
