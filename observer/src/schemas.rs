@@ -149,6 +149,7 @@ fn summary() -> String {
         ),
         ("model", r#"{"type":"string"}"#.into()),
         ("max_tilt_deg", r#"{"type":"number"}"#.into()),
+        ("max_gravity_error_deg", r#"{"type":"number"}"#.into()),
         ("watchdog_hovers", r#"{"type":"integer"}"#.into()),
         ("watchdog_landings", r#"{"type":"integer"}"#.into()),
         (
@@ -408,6 +409,7 @@ mod tests {
             dropped_commands: DropCounts::default(),
             model: "kinematic".into(),
             max_tilt_deg: 0.0,
+            max_gravity_error_deg: 0.0,
             watchdog_hovers: 0,
             watchdog_landings: 0,
             mocap: Some(MocapCounters::default()),

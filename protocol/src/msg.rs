@@ -230,6 +230,10 @@ pub struct Summary {
     /// Largest tilt of any vehicle during formation flight (degrees).
     #[serde(default)]
     pub max_tilt_deg: f64,
+    /// `[sensing.imu]`: largest error of any vehicle's gravity estimate during formation
+    /// flight (degrees; 0 with a true vertical).
+    #[serde(default)]
+    pub max_gravity_error_deg: f64,
     /// Times the command watchdog stopped a flying vehicle / vehicles it landed.
     #[serde(default)]
     pub watchdog_hovers: u64,

@@ -235,6 +235,7 @@ mod tests {
             range_m: None,
             stale_after_s: 0.1,
             max_jump_speed: 5.0,
+            imu: None,
         }
     }
 

@@ -10,6 +10,7 @@
 //! - [`sensing`]: what an agent's sensor reports (range, dropout, noise), computed
 //!   directly by the world.
 //! - [`mocap`]: the fake Vicon, with its faults.
+//! - [`imu`]: a simulated IMU and each vehicle's gravity estimate (`[sensing.imu]`).
 //! - [`metrics`]: formation error, separations, collisions.
 //! - [`world`]: the mission (take-off, formation, landing) stepped at a fixed rate.
 //! - [`gridlock`]: swarm gridlock from ground truth.
@@ -24,6 +25,7 @@ pub mod disturbance;
 pub mod faults;
 pub mod firmware;
 pub mod gridlock;
+pub mod imu;
 pub mod intake;
 pub mod landing;
 pub mod lockstep;

@@ -32,6 +32,9 @@ pub struct DirectSensing {
     queue: VecDeque<(u64, Vec<Sensing>)>,
     /// Each agent's fixed frame misalignment (`disturbance.frame_tilt_deg`).
     pub tilts: Vec<Rotation3<f64>>,
+    /// Each agent's gravity-estimate error now (`[sensing.imu]`), a world-frame rotation
+    /// of its whole level frame; set by the world before every step.
+    gravity_errors: Vec<Rotation3<f64>>,
     /// Other vehicles close enough to matter for collision avoidance are reported too
     /// (`None`: avoidance off). See [`skein_sensing::nearby`].
     pub nearby: Option<NearbyRange>,
@@ -53,6 +56,7 @@ impl DirectSensing {
             queue: VecDeque::new(),
             counters: SensingStatus::default(),
             tilts: Vec::new(),
+            gravity_errors: Vec::new(),
             nearby: None,
             frames: RefCell::new(Vec::new()),
         }
@@ -76,8 +80,18 @@ impl DirectSensing {
         r
     }
 
+    /// Set every agent's gravity-estimate error (see [`crate::imu`]). The cached frames
+    /// were built on the old ones, so they go.
+    pub fn set_gravity_errors(&mut self, errors: Vec<Rotation3<f64>>) {
+        self.gravity_errors = errors;
+        self.frames.borrow_mut().clear();
+    }
+
     fn compute_frame(&self, i: usize, v: &Vehicle) -> Rotation3<f64> {
-        let r = frame_rotation(&v.att, self.opts.frame);
+        let mut r = frame_rotation(&v.att, self.opts.frame);
+        if let Some(e) = self.gravity_errors.get(i) {
+            r = e * r;
+        }
         match self.tilts.get(i) {
             Some(t) => r * t,
             None => r,
@@ -190,6 +204,7 @@ mod tests {
             range_m: None,
             stale_after_s: 0.1,
             max_jump_speed: 5.0,
+            imu: None,
         }
     }
 

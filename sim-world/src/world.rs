@@ -13,10 +13,11 @@ use skein_protocol::{
     SensingStatus, Summary, VehicleState, WorldState,
 };
 
-use crate::disturbance::{downwash, perturb_command, WindField};
+use crate::disturbance::{downwash, CommandInstruments, WindField};
 use crate::firmware::{Firmware, FlightMode};
 use crate::frames::{frame_rotation, to_world};
 use crate::gridlock::GridlockWatch;
+use crate::imu::GravityEstimator;
 use crate::landing::LandingPlan;
 use crate::metrics::{formation_error, Separation};
 use crate::mocap::FakeVicon;
@@ -58,6 +59,12 @@ pub struct World {
     sensing_status: Option<SensingStatus>,
     /// `disturbance.command_tilt_deg`: each agent's fixed rotation of its command.
     command_tilts: Vec<nalgebra::Rotation3<f64>>,
+    /// `[disturbance]`'s rotation, gain and saturation of each agent's command.
+    instruments: CommandInstruments,
+    /// `[sensing.imu]`: each vehicle's gravity estimate, which its agent's frame is built on.
+    imus: Vec<GravityEstimator>,
+    /// The largest gravity-estimate error in formation flight (rad).
+    max_gravity_error: f64,
     /// `mission.landing = "ordered"`: the landing order, once landing began.
     landing: Option<LandingPlan>,
     /// The operator's maneuvers, judged from ground truth: the commanded formation the
@@ -129,6 +136,15 @@ impl World {
         let steering = Steering::new(&scenario);
         let gridlock = GridlockWatch::new(scenario.avoidance.gridlock_after_s);
         let command_tilts = frame_tilts(n, scenario.disturbance.command_tilt_deg, scenario.seed ^ 0x7117);
+        let instruments = CommandInstruments::new(&scenario.disturbance, n, scenario.seed);
+        let imus: Vec<GravityEstimator> = match &scenario.sensing.imu {
+            Some(cfg) => vehicles
+                .iter()
+                .enumerate()
+                .map(|(i, v)| GravityEstimator::new(cfg, scenario.seed, i, &v.att))
+                .collect(),
+            None => Vec::new(),
+        };
         let substeps = (scenario.vehicle.substep_hz / scenario.clock.rate_hz - 1e-9)
             .ceil()
             .max(1.0) as usize;
@@ -157,6 +173,9 @@ impl World {
             max_tilt: 0.0,
             sensing_status: None,
             command_tilts,
+            instruments,
+            imus,
+            max_gravity_error: 0.0,
             landing: None,
             steering,
             steering_trace: Vec::new(),
@@ -217,7 +236,18 @@ impl World {
     pub fn sense(&mut self) -> Vec<Sensing> {
         let (step, t) = (self.step, self.t_s());
         match &mut self.direct {
-            Some(d) => d.step(step, t, &self.vehicles, &self.steering, &mut self.rng),
+            Some(d) => {
+                if !self.imus.is_empty() {
+                    let errors = self
+                        .imus
+                        .iter()
+                        .zip(&self.vehicles)
+                        .map(|(e, v)| e.error(&v.att))
+                        .collect();
+                    d.set_gravity_errors(errors);
+                }
+                d.step(step, t, &self.vehicles, &self.steering, &mut self.rng)
+            }
             None => Vec::new(),
         }
     }
@@ -249,7 +279,7 @@ impl World {
         let u = if cmd.flags & cmd_flags::STALE != 0 {
             [0.0; 3]
         } else {
-            let u = perturb_command(&self.scenario.disturbance, cmd.vel, t);
+            let u = self.instruments.apply(i, cmd.vel, t);
             match self.command_tilts.get(i) {
                 Some(r) => to_world(r, u),
                 None => u,
@@ -398,6 +428,10 @@ impl World {
                         v.shut_down();
                     }
                 }
+                // Every IMU samples every substep, flying or not (at rest it reads gravity).
+                for (e, v) in self.imus.iter_mut().zip(&self.vehicles) {
+                    e.update(h, v.vel, &v.att);
+                }
                 if let Some(vicon) = &mut self.vicon {
                     vicon.capture(t + s as f64 * h, &self.vehicles);
                 }
@@ -424,6 +458,13 @@ impl World {
                     if f.in_formation_flight() {
                         self.max_tilt = self.max_tilt.max(v.tilt());
                     }
+                }
+                for ((e, v), f) in self.imus.iter().zip(&self.vehicles).zip(&self.firmware) {
+                    if f.in_formation_flight() {
+                        self.max_gravity_error = self.max_gravity_error.max(e.tilt_error(&v.att));
+                    }
+                }
+                for (v, f) in self.vehicles.iter().zip(&mut self.firmware) {
                     // A vehicle taking off again to rejoin (see `command`) is handed back
                     // to its agent once at height.
                     if f.mode == FlightMode::TakingOff && f.reached_takeoff_height(v.pos, v.vel) {
@@ -555,6 +596,7 @@ impl World {
             dropped_commands: Default::default(),
             model: model.into(),
             max_tilt_deg: self.max_tilt.to_degrees(),
+            max_gravity_error_deg: self.max_gravity_error.to_degrees(),
             watchdog_hovers: self.firmware.iter().map(|f| f.watchdog_hovers).sum(),
             watchdog_landings: self.firmware.iter().filter(|f| f.watchdog_landed).count() as u64,
             mocap: self.vicon.as_ref().map(|v| v.counters),

@@ -18,6 +18,7 @@ pub(super) fn check(s: &Scenario) -> Result<(), ConfigError> {
     occlusions_name_formation_agents(s)?;
     forces_need_a_dynamic_model(s)?;
     frame_tilt_needs_direct_source(s)?;
+    imu_needs_direct_level_sensing(s)?;
     Ok(())
 }
 
@@ -176,12 +177,28 @@ fn frame_tilt_needs_direct_source(s: &Scenario) -> Result<(), ConfigError> {
     Ok(())
 }
 
+/// `[sensing.imu]` replaces the true vertical of the level frame with each vehicle's own
+/// estimate. The world applies it where it computes measurements (direct sensing); the
+/// body frame has no vertical to replace.
+fn imu_needs_direct_level_sensing(s: &Scenario) -> Result<(), ConfigError> {
+    if s.sensing.imu.is_some()
+        && (s.sensing.source == SensingSource::Vicon || s.sensing.frame != super::SensingFrame::Level)
+    {
+        return fail(
+            &s.path,
+            "sensing.imu",
+            "applies to source = \"direct\" with frame = \"level\" only",
+        );
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     //! One test per rule: a scenario that breaks only that rule (the same scenario with the
     //! one setting changed back parses), and the exact field and message of its error.
 
-    use super::super::testing::{fails, parses, with, BASE};
+    use super::super::testing::{fails, fails_at, parses, with, BASE};
 
     /// `good` parses and `bad` fails only at `field` with `message`.
     fn only_rule(good: &str, bad: &str, field: &str, message: &str) {
@@ -314,6 +331,15 @@ mod tests {
             );
             parses(&dynamic.replace("model='first-order'", "model='quadrotor'"));
         }
+    }
+
+    #[test]
+    fn imu_needs_direct_level_sensing() {
+        let vicon_imu = with(&vicon(), "sensing", "imu = {}");
+        fails_at(&vicon_imu, "sensing.imu");
+        let direct = vicon_imu.replace("source='vicon'", "source='direct'");
+        parses(&direct);
+        fails_at(&with(&direct, "sensing", "frame='body'"), "sensing.imu");
     }
 
     #[test]

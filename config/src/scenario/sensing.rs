@@ -37,6 +37,48 @@ pub enum SensingFrame {
     Body,
 }
 
+/// `[sensing.imu]`: each agent's z axis is its own vehicle's gravity estimate, from a
+/// simulated IMU (accelerometer and gyro, each with a bias of seeded random direction and
+/// white noise) through a complementary filter, as a Crazyflie estimates its attitude. The
+/// estimate tilts while the vehicle accelerates and settles `accel_bias / g` off vertical.
+/// Direct sensing, level frame only.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Imu {
+    /// Accelerometer bias magnitude, body frame, random direction per vehicle (m/s^2).
+    #[serde(default = "d_accel_bias")]
+    pub accel_bias: f64,
+    /// Accelerometer white noise per axis per sample (m/s^2).
+    #[serde(default = "d_accel_noise")]
+    pub accel_noise_std: f64,
+    /// Gyro bias magnitude, random direction per vehicle (rad/s).
+    #[serde(default = "d_gyro_bias")]
+    pub gyro_bias: f64,
+    /// Gyro white noise per axis per sample (rad/s).
+    #[serde(default = "d_gyro_noise")]
+    pub gyro_noise_std: f64,
+    /// Complementary-filter gain: how fast the estimate is pulled towards the measured
+    /// specific force (1/s). The Crazyflie firmware's Mahony filter uses 2 Kp = 0.8.
+    #[serde(default = "d_filter_gain")]
+    pub filter_gain: f64,
+}
+
+fn d_accel_bias() -> f64 {
+    0.05
+}
+fn d_accel_noise() -> f64 {
+    0.1
+}
+fn d_gyro_bias() -> f64 {
+    0.005
+}
+fn d_gyro_noise() -> f64 {
+    0.005
+}
+fn d_filter_gain() -> f64 {
+    0.8
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sensing {
     /// Direct source: Gaussian noise on each relative position, per axis (m).
@@ -56,6 +98,8 @@ pub struct Sensing {
     pub stale_after_s: f64,
     /// Vicon source: a pose implying a faster jump than this (m/s) is an outlier.
     pub max_jump_speed: f64,
+    /// `[sensing.imu]`: the agents' vertical from simulated IMUs (`None`: true vertical).
+    pub imu: Option<Imu>,
 }
 
 #[derive(Deserialize)]
@@ -88,6 +132,8 @@ pub(super) struct RawSensing {
     stale_after_s: f64,
     #[serde(default = "d_jump")]
     max_jump_speed: f64,
+    #[serde(default)]
+    imu: Option<Imu>,
 }
 
 impl Default for RawSensing {
@@ -103,6 +149,7 @@ impl Default for RawSensing {
             range_m: None,
             stale_after_s: d_stale_body(),
             max_jump_speed: d_jump(),
+            imu: None,
         }
     }
 }
@@ -148,6 +195,17 @@ impl RawSensing {
             range_m: opt_positive(path, "sensing.range_m", self.range_m)?,
             stale_after_s: positive(path, "sensing.stale_after_s", self.stale_after_s)?,
             max_jump_speed: positive(path, "sensing.max_jump_speed", self.max_jump_speed)?,
+            imu: match self.imu {
+                None => None,
+                Some(m) => {
+                    nonneg(path, "sensing.imu.accel_bias", m.accel_bias)?;
+                    nonneg(path, "sensing.imu.accel_noise_std", m.accel_noise_std)?;
+                    nonneg(path, "sensing.imu.gyro_bias", m.gyro_bias)?;
+                    nonneg(path, "sensing.imu.gyro_noise_std", m.gyro_noise_std)?;
+                    positive(path, "sensing.imu.filter_gain", m.filter_gain)?;
+                    Some(m)
+                }
+            },
         })
     }
 }
@@ -177,7 +235,21 @@ mod tests {
                 range_m: Some(3.0),
                 stale_after_s: 0.2,
                 max_jump_speed: 4.0,
+                imu: None,
             }
+        );
+        let imu = parses(&base_with("sensing", "imu = { accel_bias = 0.2 }"))
+            .sensing
+            .imu;
+        assert_eq!(
+            imu,
+            Some(Imu {
+                accel_bias: 0.2,
+                accel_noise_std: 0.1,
+                gyro_bias: 0.005,
+                gyro_noise_std: 0.005,
+                filter_gain: 0.8,
+            })
         );
         // An empty table gets the same defaults as none at all.
         let empty = parses(&base_with("sensing", "")).sensing;
