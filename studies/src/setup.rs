@@ -26,6 +26,46 @@ pub struct Setup {
     pub disturbance: String,
     pub duration_s: f64,
     pub hold_converged_s: Option<f64>,
+    /// Which control law and set-up around it the mission flies.
+    pub law: Law,
+    pub seed: u64,
+}
+
+/// The two systems a study compares. Every result names the one it ran.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Law {
+    /// The paper as its authors flew it: law (2) exactly (no vertical-offset term), the
+    /// gains of their experiment code (`[design] normalisation = "max-entry"`, the flown
+    /// design on the complete graphs studies use, `scale_gain = 0.3`: k_d = 0.3 Kd), and
+    /// their avoidance (50 headings, stop when blocked, radius 0.45 m, activation 0.55 m).
+    Paper,
+    /// Skein's defaults: law (2) plus the vertical-offset term, trace-normalised gains
+    /// with k_d = k_v = 0.2 lambda_min, exact-tangent cylinders with the climb escape.
+    Skein,
+}
+
+impl Law {
+    pub fn name(self) -> &'static str {
+        match self {
+            Law::Paper => "paper",
+            Law::Skein => "skein",
+        }
+    }
+
+    /// The scenario sections that make the law: `(section, lines)`.
+    fn sections(self) -> &'static [(&'static str, &'static str)] {
+        match self {
+            Law::Paper => &[
+                ("agent", "vertical_term = false"),
+                ("design", "normalisation = \"max-entry\"\nscale_gain = 0.3"),
+                (
+                    "avoidance",
+                    "mode = \"grid\"\nescape = \"none\"\nradius = 0.45\nactivation = 0.55",
+                ),
+            ],
+            Law::Skein => &[],
+        }
+    }
 }
 
 impl Setup {
@@ -39,7 +79,14 @@ impl Setup {
             disturbance: String::new(),
             duration_s: 60.0,
             hold_converged_s: None,
+            law: Law::Skein,
+            seed: 7,
         }
+    }
+
+    pub fn law(mut self, law: Law) -> Setup {
+        self.law = law;
+        self
     }
 
     pub fn sensing(mut self, s: &str) -> Setup {
@@ -79,8 +126,8 @@ impl Setup {
         let mut t = String::new();
         writeln!(
             t,
-            "formation = \"formation.toml\"\nduration_s = {}\nseed = 7\n",
-            self.duration_s
+            "formation = \"formation.toml\"\nduration_s = {}\nseed = {}\n",
+            self.duration_s, self.seed
         )?;
         writeln!(t, "[start]\npositions = [{}]\n", starts.join(", "))?;
         writeln!(
@@ -99,6 +146,9 @@ impl Setup {
         writeln!(t, "[mission]\ntakeoff_height = 0.7")?;
         if let Some(h) = self.hold_converged_s {
             writeln!(t, "hold_converged_s = {h}")?;
+        }
+        for (section, lines) in self.law.sections() {
+            writeln!(t, "\n[{section}]\n{lines}")?;
         }
         let p = dir.join("scenario.toml");
         std::fs::write(&p, t)?;
@@ -129,7 +179,8 @@ fn formation(n: usize) -> String {
 pub fn mission(setup: &Setup, dir: &Path, gains_dir: &Path, mode: Mode) -> anyhow::Result<Summary> {
     let path = setup.write(dir)?;
     let scenario = Scenario::load(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let gains = gains_dir.join(format!("gains-{}.json", setup.agents));
+    // One design per formation size and law (the two laws design differently).
+    let gains = gains_dir.join(format!("gains-{}-{}.json", setup.agents, setup.law.name()));
     if !gains.is_file() {
         let designed = resolve_gains(&scenario, None, dir, false)?;
         std::fs::copy(&designed, &gains)?;
