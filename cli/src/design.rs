@@ -24,7 +24,10 @@ pub struct DesignArgs {
     /// lambda_min); write no file. Exit status 0 if it can, 1 if not.
     #[arg(long)]
     pub check: bool,
-    /// trace: mean nonzero eigenvalue 1 (the authors' "Original"); max-entry: largest entry 1 (as flown).
+    /// trace: mean nonzero eigenvalue 1 (the authors' "Original"); flown: the authors' flown
+    /// design (spectral-norm bound 10, then largest entry 1; Clarabel, split or monolithic);
+    /// max-entry: the trace optimum rescaled to largest entry 1 (equal to flown on complete
+    /// graphs only).
     #[arg(long, value_enum, default_value_t = NormArg::Trace)]
     pub normalisation: NormArg,
     /// auto: split below 12 agents, ipm from 12 on; split: the xy and z parts as two SDPs with
@@ -36,9 +39,10 @@ pub struct DesignArgs {
     /// single-edge-dropout = the graph with any one edge missing.
     #[arg(long, value_enum, default_value_t = SwitchArg::None)]
     pub switching: SwitchArg,
-    /// Scale-term gain relative to lambda_min: k_d = scale_gain * lambda_min.
-    #[arg(long, default_value_t = 0.2)]
-    pub scale_gain: f64,
+    /// Scale-term gain relative to lambda_min: k_d = scale_gain * lambda_min. Default 0.2,
+    /// or 0.3 with --normalisation flown (the authors' k_d = 0.3 Kd).
+    #[arg(long)]
+    pub scale_gain: Option<f64>,
     /// Vertical-offset term gain relative to lambda_min: k_v = vertical_gain * lambda_min.
     #[arg(long, default_value_t = 0.2)]
     pub vertical_gain: f64,
@@ -79,6 +83,7 @@ pub fn parse_duration(s: &str) -> Result<Duration, String> {
 pub enum NormArg {
     Trace,
     MaxEntry,
+    Flown,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -103,10 +108,11 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(2));
         }
     };
-    for (name, v) in [
-        ("--scale-gain", a.scale_gain),
-        ("--vertical-gain", a.vertical_gain),
-    ] {
+    let scale_gain = a.scale_gain.unwrap_or(match a.normalisation {
+        NormArg::Flown => skein_designer::FLOWN_SCALE_GAIN,
+        NormArg::Trace | NormArg::MaxEntry => DesignOptions::default().scale_gain,
+    });
+    for (name, v) in [("--scale-gain", scale_gain), ("--vertical-gain", a.vertical_gain)] {
         if !(v.is_finite() && v >= 0.0) {
             eprintln!("skein design: {name} must be a number >= 0, got {v}");
             return Ok(ExitCode::from(2));
@@ -116,6 +122,7 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
         normalisation: match a.normalisation {
             NormArg::Trace => Normalisation::Trace,
             NormArg::MaxEntry => Normalisation::MaxEntry,
+            NormArg::Flown => Normalisation::Flown,
         },
         method: match a.method {
             MethodArg::Auto => Method::Auto,
@@ -127,7 +134,7 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
             SwitchArg::None => Switching::None,
             SwitchArg::SingleEdgeDropout => Switching::SingleEdgeDropout,
         },
-        scale_gain: a.scale_gain,
+        scale_gain,
         vertical_gain: a.vertical_gain,
         progress: true,
         time_limit: a.time_limit,

@@ -24,7 +24,9 @@ pub struct GainsFile {
     pub version: u32,
     /// Name of the formation these gains were designed for.
     pub formation: String,
-    /// `"trace"` (mean nonzero eigenvalue 1) or `"max-entry"` (largest entry magnitude 1).
+    /// `"trace"` (mean nonzero eigenvalue 1), `"max-entry"` (the trace optimum rescaled to
+    /// largest entry magnitude 1) or `"flown"` (the authors' flown design: spectral-norm
+    /// bound, then largest entry magnitude 1).
     pub normalisation: String,
     /// Smallest nonzero eigenvalue magnitude of the aggregate gain matrix.
     pub lambda_min: f64,
@@ -123,12 +125,12 @@ impl GainsFile {
                 ),
             ));
         }
-        if !matches!(self.normalisation.as_str(), "trace" | "max-entry") {
+        if !matches!(self.normalisation.as_str(), "trace" | "max-entry" | "flown") {
             return Err(ConfigError::new(
                 path,
                 Some("normalisation"),
                 format!(
-                    "unknown normalisation `{}` (expected \"trace\" or \"max-entry\")",
+                    "unknown normalisation `{}` (expected \"trace\", \"max-entry\" or \"flown\")",
                     self.normalisation
                 ),
             ));
@@ -319,5 +321,17 @@ mod tests {
 
         let err = GainsFile::parse(p, "{\"version\": 1").unwrap_err();
         assert!(err.to_string().starts_with("g.json"), "{err}");
+    }
+
+    #[test]
+    fn flown_normalisation_loads() {
+        let p = Path::new("g.json");
+        let mut g = sample();
+        g.normalisation = "flown".into();
+        let text = serde_json::to_string(&g).unwrap();
+        assert_eq!(GainsFile::parse(p, &text).unwrap(), g);
+        g.normalisation = "as-flown".into();
+        let err = GainsFile::parse(p, &serde_json::to_string(&g).unwrap()).unwrap_err();
+        assert!(err.to_string().contains("\"flown\""), "{err}");
     }
 }

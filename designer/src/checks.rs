@@ -255,6 +255,10 @@ pub struct Report {
     pub limited: Option<String>,
     /// Wall time of the whole design() call, seconds.
     pub total_time: f64,
+    /// For max-entry and flown: the largest entry magnitude of the optimum before it was
+    /// divided out (flown: the optimum with ||A||_2 <= 10, so its largest eigenvalue is
+    /// `measured.lambda_max * rescaled_by`).
+    pub rescaled_by: Option<f64>,
 }
 
 impl Report {

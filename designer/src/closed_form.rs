@@ -48,7 +48,8 @@ pub fn complete_graph_gains(
             .collect(),
     );
     let mut ar = -params.assemble(n, &edges);
-    if opts.normalisation == Normalisation::MaxEntry {
+    // The flown design's optimum on a complete graph is 10 (I - P): the same direction.
+    if matches!(opts.normalisation, Normalisation::MaxEntry | Normalisation::Flown) {
         let s = ar.amax();
         ar /= s;
     }

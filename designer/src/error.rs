@@ -41,6 +41,9 @@ pub enum DesignError {
     )]
     LimitNeedsIpm { method: &'static str },
 
+    #[error("the flown normalisation (spectral-norm bound) is solved with Clarabel only: use --method auto, split or monolithic, with no switching set and no limit (got {what})")]
+    FlownNeedsClarabel { what: &'static str },
+
     #[error("all points share one (x, y) position, so the xy kernel has rank 2 instead of 4 (no xy rotation or scale to control): spread the formation out horizontally")]
     VerticalLine,
 
@@ -159,6 +162,7 @@ impl DesignError {
             | SwitchingGraph { .. }
             | SwitchingNeedsIpm { .. }
             | LimitNeedsIpm { .. }
+            | FlownNeedsClarabel { .. }
             | VerticalLine
             | Collinear
             | KernelRank { .. }

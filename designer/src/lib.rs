@@ -7,7 +7,9 @@
 //! - the sensing graph's sparsity: only neighbours' blocks are nonzero;
 //! - the block form Ar_ij = [[a, -b, 0], [b, a, 0], [0, 0, c]] that a local controller
 //!   can implement from relative positions in its own frame;
-//! - a normalisation fixing the overall gain level.
+//! - a normalisation fixing the overall gain level: the trace (Skein's default, the
+//!   authors' "Original"), or the authors' flown design ([`Normalisation::Flown`]: a
+//!   spectral-norm bound, then the largest entry scaled to 1).
 //!
 //! The default [`Method::Split`] solves it as two independent SDPs, one for the xy block
 //! (a Hermitian matrix in real form) and one for the z block, and recombines them with a
@@ -56,7 +58,7 @@ pub use switching::Switching;
 use blocks::{full_coefficients, xy_coefficients, z_coefficients, EdgeParams};
 use kernel::Geometry;
 use linalg::{complement_basis, range_basis};
-use sdp::{maximise_lambda_min, LmiProblem};
+use sdp::{maximise_lambda_min, Level, LmiProblem};
 
 /// An optimal lambda_min at or below this (with trace normalisation, where the mean
 /// nonzero eigenvalue is 1) means the graph cannot stabilise the formation.
@@ -68,9 +70,23 @@ pub enum Normalisation {
     /// trace(-Ar) = 3n - r: mean nonzero eigenvalue 1 (the authors' "Original").
     #[default]
     Trace,
-    /// Largest entry magnitude 1 (the authors' flown FindGains3D_Ver1_0).
+    /// The trace optimum rescaled so its largest entry magnitude is 1. This equals the
+    /// authors' flown design ([`Normalisation::Flown`]) on complete graphs only (both are
+    /// then `I - P_N` up to scale); on sparse graphs the two optimise different things.
     MaxEntry,
+    /// The authors' flown design (FindGains3D_Ver1_0, reference notes §3.1): maximise
+    /// lambda_min(Q^T A Q) subject to the same constraints and `||A||_2 <= 10`
+    /// ([`FLOWN_NORM_BOUND`]) instead of the trace row, then `Ar = -A / max|A_kl|`. The
+    /// flights used k_d = 0.3 Kd ([`DesignOptions::flown`]). Solved with Clarabel.
+    Flown,
 }
+
+/// The spectral-norm bound of the authors' flown design (FindGains3D_Ver1_0). Only the
+/// direction of the optimum matters after the max-entry step; the value is kept as flown.
+pub const FLOWN_NORM_BOUND: f64 = 10.0;
+
+/// The authors' k_dist: the flights used k_d = 0.3 Kd (goto.py; reference notes §2).
+pub const FLOWN_SCALE_GAIN: f64 = 0.3;
 
 /// Which SDP formulation and solver to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -97,6 +113,7 @@ impl Normalisation {
         match self {
             Normalisation::Trace => "trace",
             Normalisation::MaxEntry => "max-entry",
+            Normalisation::Flown => "flown",
         }
     }
 }
@@ -130,8 +147,9 @@ impl FromStr for Normalisation {
         match s {
             "trace" => Ok(Normalisation::Trace),
             "max-entry" => Ok(Normalisation::MaxEntry),
+            "flown" => Ok(Normalisation::Flown),
             _ => Err(format!(
-                "unknown normalisation `{s}` (expected \"trace\" or \"max-entry\")"
+                "unknown normalisation `{s}` (expected \"trace\", \"max-entry\" or \"flown\")"
             )),
         }
     }
@@ -172,6 +190,19 @@ pub struct DesignOptions {
     pub time_limit: Option<Duration>,
     /// The same with an iteration cap per block instead of a clock (deterministic).
     pub max_iterations: Option<u32>,
+}
+
+impl DesignOptions {
+    /// The authors' flown gains: [`Normalisation::Flown`] and k_d = 0.3 Kd
+    /// ([`FLOWN_SCALE_GAIN`]); the rest as [`Default`] (k_v is Skein's and unused by the
+    /// paper's law).
+    pub fn flown() -> Self {
+        DesignOptions {
+            normalisation: Normalisation::Flown,
+            scale_gain: FLOWN_SCALE_GAIN,
+            ..DesignOptions::default()
+        }
+    }
 }
 
 /// Share of [`DesignOptions::time_limit`] the xy block may use before it must return its
@@ -231,7 +262,24 @@ pub fn design_observed(
     graph::check_degree(n, &edges)?;
     let extra = opts.switching.graphs(n, &edges)?;
     let limited = opts.time_limit.is_some() || opts.max_iterations.is_some();
+    let flown = opts.normalisation == Normalisation::Flown;
+    if flown {
+        let what = if opts.method == Method::Ipm {
+            Some("method ipm")
+        } else if !extra.is_empty() {
+            Some("a switching set")
+        } else if limited {
+            Some("a time or iteration limit")
+        } else {
+            None
+        };
+        if let Some(what) = what {
+            return Err(DesignError::FlownNeedsClarabel { what });
+        }
+    }
     let method = match opts.method {
+        // Only Clarabel has the norm bound's second cone.
+        Method::Auto if flown => Method::Split,
         // Only the interior-point solver has switching sets and limits.
         Method::Auto if n >= AUTO_IPM_FROM || !extra.is_empty() || limited => Method::Ipm,
         Method::Auto => Method::Split,
@@ -250,6 +298,7 @@ pub fn design_observed(
 
     let mut progress = progress::Progress::new(opts.progress);
     let solved = match method {
+        Method::Split if flown => solve_split_flown(&geometry, &edges)?,
         Method::Split => solve_split(&geometry, &edges)?,
         Method::Ipm | Method::Auto => {
             let mut tick = |ev: &SolverIteration| {
@@ -258,7 +307,7 @@ pub fn design_observed(
             };
             solve_split_ipm(&geometry, &edges, &extra, opts, start, &mut tick)?
         }
-        Method::Monolithic => solve_monolithic(&geometry, &edges)?,
+        Method::Monolithic => solve_monolithic(&geometry, &edges, flown)?,
     };
     progress.finish();
 
@@ -266,11 +315,13 @@ pub fn design_observed(
     let mut ar = -solved.params.assemble(n, &edges);
     let mut solver_lambda = solved.lambda;
     let mut bound = solved.bound;
-    if opts.normalisation == Normalisation::MaxEntry {
+    let mut rescaled_by = None;
+    if matches!(opts.normalisation, Normalisation::MaxEntry | Normalisation::Flown) {
         let s = ar.amax();
         ar /= s;
         solver_lambda /= s;
         bound = bound.map(|b| b / s);
+        rescaled_by = Some(s);
     }
 
     let measured = checks::measure(&ar, &geometry, &edges);
@@ -310,6 +361,7 @@ pub fn design_observed(
         bound,
         limited: solved.limited.then(|| limit_description(opts)),
         total_time: start.elapsed().as_secs_f64(),
+        rescaled_by,
     };
     Ok(Design {
         gains,
@@ -318,7 +370,7 @@ pub fn design_observed(
     })
 }
 
-/// The optimum before the choice of normalisation: trace(A) = 3n - r.
+/// The optimum before the max-entry step: trace(A) = 3n - r, or ||A||_2 <= 10 (flown).
 struct Solved {
     params: EdgeParams,
     lambda: f64,
@@ -406,7 +458,7 @@ fn solve_split(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignE
         coeffs: &xy_coeffs,
         kernel: &xy_basis,
         complement: &xy_complement,
-        trace: xy_complement.ncols() as f64,
+        level: Level::Trace(xy_complement.ncols() as f64),
     })?;
 
     let z_coeffs = z_coefficients(edges);
@@ -419,7 +471,7 @@ fn solve_split(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignE
         coeffs: &z_coeffs,
         kernel: &z_basis,
         complement: &z_complement,
-        trace: z_complement.ncols() as f64,
+        level: Level::Trace(z_complement.ncols() as f64),
     })?;
     recombine(
         g,
@@ -440,6 +492,59 @@ fn solve_split(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignE
             stats: z.stats,
         },
     )
+}
+
+/// The authors' flown design with Clarabel, split: permuted to (x, y, z) blocks,
+/// A = realrep(H) (+) C, so ||A||_2 = max(||H||_2, ||C||_2) and lambda_min(Q^T A Q) is the
+/// smaller of the blocks' values. The joint problem (maximise the smaller lambda subject to
+/// both norms <= 10) is therefore solved by each block alone: maximise its lambda subject
+/// to its own norm <= 10, with no budget to share; the optimum t* is the smaller value.
+/// When one block limits, the optimum is not unique: the other block may be anything with
+/// lambda >= t* and norm <= 10, and the choice changes the largest entry, hence Kd. Skein
+/// scales the other block down to lambda = t* exactly, as the trace recombination does: no
+/// block gets more gain than the rate needs (CVX in the authors' code returns some point of
+/// that optimal set, so Kd can differ from theirs on such graphs; on complete graphs the
+/// optimum, A = 10 (I - P_N), is unique).
+fn solve_split_flown(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignError> {
+    let n = g.n();
+    let level = Level::NormBound(FLOWN_NORM_BOUND);
+    let xy_coeffs = xy_coefficients(n, edges);
+    let xy_kernel = g.xy_kernel();
+    let xy = maximise_lambda_min(&LmiProblem {
+        block: "xy",
+        dim: 2 * n,
+        coeffs: &xy_coeffs,
+        kernel: &range_basis(&xy_kernel),
+        complement: &complement_basis(&xy_kernel),
+        level,
+    })?;
+    let z_coeffs = z_coefficients(edges);
+    let z_kernel = g.z_kernel();
+    let z = maximise_lambda_min(&LmiProblem {
+        block: "z",
+        dim: n,
+        coeffs: &z_coeffs,
+        kernel: &range_basis(&z_kernel),
+        complement: &complement_basis(&z_kernel),
+        level,
+    })?;
+    let lambda = xy.lambda.min(z.lambda);
+    if !(lambda > MIN_LAMBDA * FLOWN_NORM_BOUND) {
+        let limited_by = if xy.lambda <= z.lambda { "xy" } else { "z" };
+        return Err(DesignError::NoStabilisingGain {
+            lambda: lambda / FLOWN_NORM_BOUND,
+            limited_by: Some(limited_by),
+        });
+    }
+    let axy: Vec<f64> = xy.x.iter().map(|v| v * lambda / xy.lambda).collect();
+    let az: Vec<f64> = z.x.iter().map(|v| v * lambda / z.lambda).collect();
+    Ok(Solved {
+        params: EdgeParams::from_split(&axy, &az),
+        lambda,
+        bound: None,
+        limited: false,
+        stats: vec![xy.stats, z.stats],
+    })
 }
 
 /// The same two SDPs with the structure-exploiting interior-point solver; `extra` adds one
@@ -549,8 +654,9 @@ fn solve_split_ipm(
     recombine(g, xy, z)
 }
 
-/// One SDP on the interleaved 3n x 3n matrix, LMI of size 3n - r.
-fn solve_monolithic(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, DesignError> {
+/// One SDP on the interleaved 3n x 3n matrix, LMI of size 3n - r; with `flown`, the
+/// authors' spectral-norm bound instead of the trace row (their formulation as written).
+fn solve_monolithic(g: &Geometry, edges: &[(usize, usize)], flown: bool) -> Result<Solved, DesignError> {
     let n = g.n();
     let coeffs = full_coefficients(edges);
     let kernel = g.full_kernel();
@@ -562,9 +668,18 @@ fn solve_monolithic(g: &Geometry, edges: &[(usize, usize)]) -> Result<Solved, De
         coeffs: &coeffs,
         kernel: &basis,
         complement: &complement,
-        trace: complement.ncols() as f64,
+        level: if flown {
+            Level::NormBound(FLOWN_NORM_BOUND)
+        } else {
+            Level::Trace(complement.ncols() as f64)
+        },
     })?;
-    if !(full.lambda > MIN_LAMBDA) {
+    let floor = if flown {
+        MIN_LAMBDA * FLOWN_NORM_BOUND
+    } else {
+        MIN_LAMBDA
+    };
+    if !(full.lambda > floor) {
         return Err(DesignError::NoStabilisingGain {
             lambda: full.lambda,
             limited_by: None,

@@ -8,6 +8,11 @@
 //!   s.t.  M(x) P = 0,   tr M(x) = T,   Q^T M(x) Q - t I >= 0,      M(x) = sum_k x_k M_k
 //! ```
 //!
+//! or, for the authors' flown design ([`Level::NormBound`]), the same with the trace row
+//! replaced by the spectral-norm bound `Q^T M(x) Q <= U I` (a second PSD cone). Since
+//! M(x) P = 0 and Q^T M Q >= t I > 0 make M(x) = Q (Q^T M Q) Q^T positive semidefinite,
+//! `||M(x)||_2 <= U` is exactly that bound.
+//!
 //! The kernel condition is linear in x, so it is eliminated exactly: x = Z y with Z an
 //! orthonormal basis of its null space (SVD, which also discards the always-present
 //! redundant rows). Only the trace row stays as an equality, so the KKT system has no
@@ -39,8 +44,17 @@ pub struct LmiProblem<'a> {
     pub kernel: &'a DMatrix<f64>,
     /// Orthonormal basis of the kernel's complement, dim x m.
     pub complement: &'a DMatrix<f64>,
-    /// Trace the solution is normalised to (the LMI size m makes t about 1).
-    pub trace: f64,
+    /// How the overall level is fixed.
+    pub level: Level,
+}
+
+/// The normalisation row of the SDP.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Level {
+    /// tr M(x) = T (the LMI size m makes t about 1).
+    Trace(f64),
+    /// ||M(x)||_2 <= U, i.e. Q^T M(x) Q <= U I (FindGains3D_Ver1_0: U = 10).
+    NormBound(f64),
 }
 
 /// What one solver call did, for the report.
@@ -69,7 +83,8 @@ pub struct SolveStats {
 }
 
 pub struct LmiOptimum {
-    /// Parameters, with tr M(x) = trace exactly.
+    /// Parameters, with tr M(x) = T exactly ([`Level::Trace`]), or with
+    /// ||M(x)||_2 <= U to the solver's tolerance ([`Level::NormBound`]).
     pub x: Vec<f64>,
     /// lambda_min(Q^T M(x) Q), recomputed from x (not the solver's t).
     pub lambda: f64,
@@ -116,7 +131,11 @@ pub fn maximise_lambda_min(p: &LmiProblem) -> Result<LmiOptimum, DesignError> {
         pinf: None,
         phases: Vec::new(),
     };
-    if d == 0 || tau_norm < 1e-9 {
+    let trace_level = match p.level {
+        Level::Trace(t) => Some(t),
+        Level::NormBound(_) => None,
+    };
+    if d == 0 || (trace_level.is_some() && tau_norm < 1e-9) {
         // Only traceless (hence not PSD unless zero) matrices satisfy the kernel
         // condition, so the trace row cannot be met: the same verdict as the
         // interior-point solver's stalled equality residual.
@@ -152,39 +171,68 @@ pub fn maximise_lambda_min(p: &LmiProblem) -> Result<LmiOptimum, DesignError> {
     }
     let fz = &fs * &z; // l x d
 
-    // Variables v = (y_1..y_d, t). Rows: [trace (zero cone); svec LMI (PSD cone)].
+    // Variables v = (y_1..y_d, t). Rows: [trace (zero cone); svec LMI (PSD cone)], or
+    // [svec LMI (PSD cone); svec bound (PSD cone)] with a norm bound.
     // Clarabel: A v + s = b. Trace: s = T - tau_z.y = 0. LMI: s = svec(F(y) - tI) = -A v.
-    let nrows = 1 + l;
+    // Bound: s = svec(U I - F(y)) = b - A v with b = svec(U I).
+    let lmi0 = usize::from(trace_level.is_some());
+    let bound0 = lmi0 + l;
+    let nrows = match p.level {
+        Level::Trace(_) => 1 + l,
+        Level::NormBound(_) => 2 * l,
+    };
     let mut colptr = Vec::with_capacity(d + 2);
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
     colptr.push(0);
     for col in 0..d {
-        if tau_z[col] != 0.0 {
+        if trace_level.is_some() && tau_z[col] != 0.0 {
             rowval.push(0);
             nzval.push(tau_z[col]);
         }
         for i in 0..l {
             let v = fz[(i, col)];
             if v != 0.0 {
-                rowval.push(1 + i);
+                rowval.push(lmi0 + i);
                 nzval.push(-v);
+            }
+        }
+        if let Level::NormBound(_) = p.level {
+            for i in 0..l {
+                let v = fz[(i, col)];
+                if v != 0.0 {
+                    rowval.push(bound0 + i);
+                    nzval.push(v);
+                }
             }
         }
         colptr.push(rowval.len());
     }
     for j in 0..m {
-        rowval.push(1 + svec_index(j, j));
+        rowval.push(lmi0 + svec_index(j, j));
         nzval.push(1.0);
     }
     colptr.push(rowval.len());
     let a = CscMatrix::new(nrows, d + 1, colptr, rowval, nzval);
     let mut b = vec![0.0; nrows];
-    b[0] = p.trace;
+    let cones = match p.level {
+        Level::Trace(t) => {
+            b[0] = t;
+            vec![SupportedConeT::ZeroConeT(1), SupportedConeT::PSDTriangleConeT(m)]
+        }
+        Level::NormBound(u) => {
+            for j in 0..m {
+                b[bound0 + svec_index(j, j)] = u;
+            }
+            vec![
+                SupportedConeT::PSDTriangleConeT(m),
+                SupportedConeT::PSDTriangleConeT(m),
+            ]
+        }
+    };
     let mut q = vec![0.0; d + 1];
     q[d] = -1.0;
     let pmat = CscMatrix::zeros((d + 1, d + 1));
-    let cones = [SupportedConeT::ZeroConeT(1), SupportedConeT::PSDTriangleConeT(m)];
 
     // faer + no dynamic regularisation: the only combination that solved every instance
     // in the reference grid (QDLDL and/or regularisation give NumericalError at step 1).
@@ -240,15 +288,32 @@ pub fn maximise_lambda_min(p: &LmiProblem) -> Result<LmiOptimum, DesignError> {
     let mut x: Vec<f64> = (0..k)
         .map(|i| (0..d).map(|c| z[(i, c)] * sol.x[c]).sum())
         .collect();
-    // The trace row is met only to the solver's feasibility tolerance; make it exact.
-    let tr: f64 = x.iter().zip(&tau).map(|(a, b)| a * b).sum();
-    if tr.abs() > 1e-12 {
-        let s = p.trace / tr;
-        x.iter_mut().for_each(|v| *v *= s);
-    }
     let mx = combine(p.dim, p.coeffs, &x);
     let proj = p.complement.transpose() * mx * p.complement;
-    let lambda = sorted_eigenvalues(&proj)[0];
+    let ev = sorted_eigenvalues(&proj);
+    let s = match p.level {
+        // The trace row is met only to the solver's feasibility tolerance; make it exact.
+        Level::Trace(t) => {
+            let tr: f64 = x.iter().zip(&tau).map(|(a, b)| a * b).sum();
+            if tr.abs() > 1e-12 {
+                t / tr
+            } else {
+                1.0
+            }
+        }
+        // The bound holds to the solver's tolerance; scale down onto it if it is exceeded,
+        // so ||M(x)||_2 <= U holds to rounding (scaling never changes which gain it is).
+        Level::NormBound(u) => {
+            let top = ev.last().copied().unwrap_or(0.0);
+            if top > u {
+                u / top
+            } else {
+                1.0
+            }
+        }
+    };
+    x.iter_mut().for_each(|v| *v *= s);
+    let lambda = ev[0] * s;
     stats.wall_time = start.elapsed().as_secs_f64();
     Ok(LmiOptimum { x, lambda, stats })
 }

@@ -203,8 +203,13 @@ fn split_and_monolithic_agree() {
     assert_eq!(tried, 3);
 }
 
+/// max-entry is the trace optimum rescaled to largest entry 1. On the complete pyramid that
+/// is also the authors' flown gain (both are I - P_N up to scale; reference notes §3.4), so
+/// the entries below are the flown ones; k_d = 0.25 is Skein's default scale_gain 0.2 times
+/// Kd = 1.25, not the flown 0.3 Kd = 0.375 (that is `DesignOptions::flown()`, tests/flown.rs).
+/// On sparse graphs max-entry and flown differ (tests/flown.rs).
 #[test]
-fn max_entry_pyramid_matches_the_flown_gains() {
+fn max_entry_rescaling_on_the_complete_pyramid_has_the_flown_entries() {
     let f = Formation::complete("pyramid", PYRAMID.to_vec()).unwrap();
     let d = run(&f, &opts(Normalisation::MaxEntry, Method::Split));
     assert!((d.matrix.amax() - 1.0).abs() < 1e-12);

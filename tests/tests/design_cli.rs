@@ -261,3 +261,62 @@ fn check_reports_a_working_graph() {
         "{out}"
     );
 }
+
+/// `--normalisation flown` is the authors' flown design with their k_d = 0.3 Kd.
+#[test]
+fn flown_preset() {
+    let dir = scratch("design-flown");
+    let f = write(
+        &dir,
+        "pyr.toml",
+        "name='pyr'\npoints=[[-0.5,0,0],[-0.5,-1,0],[0.5,-1,0],[0.5,0,0],[0,-0.5,1]]\ngraph='complete'\n",
+    );
+    let sparse = write(
+        &dir,
+        "sparse.toml",
+        "name='sparse'\npoints=[[-0.5,0,0],[-0.5,-1,0],[0.5,-1,0],[0.5,0,0],[0,-0.5,1]]\n\
+         edges=[[0,1],[1,2],[2,3],[3,0],[4,0],[4,1],[4,2],[4,3]]\n",
+    );
+    let out = dir.join("g.json");
+    let o = skein(
+        &[
+            "design",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--normalisation",
+            "flown",
+        ],
+        Duration::from_secs(60),
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("normalisation flown"), "{stdout}");
+    let g = read_json(&out);
+    assert_eq!(g["normalisation"], "flown");
+    assert!(
+        (g["lambda_min"].as_f64().unwrap() - 1.25).abs() < 1e-7,
+        "{}",
+        g["lambda_min"]
+    );
+    assert!((g["k_d"].as_f64().unwrap() - 0.375).abs() < 1e-7, "{}", g["k_d"]);
+
+    // An explicit --scale-gain wins.
+    let o = skein(
+        &[
+            "design",
+            sparse.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--normalisation",
+            "flown",
+            "--scale-gain",
+            "0.2",
+        ],
+        Duration::from_secs(60),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let g = read_json(&out);
+    let (l, kd) = (g["lambda_min"].as_f64().unwrap(), g["k_d"].as_f64().unwrap());
+    assert!((kd - 0.2 * l).abs() < 1e-12, "{kd} vs {l}");
+}
