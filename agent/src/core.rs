@@ -172,6 +172,7 @@ mod tests {
         };
         GainsFile {
             reshapes: Vec::new(),
+            rigidity: None,
             version: skein_config::gains::GAINS_FORMAT_VERSION,
             normalisation: "trace".into(),
             formation: "pair".into(),

@@ -139,6 +139,7 @@ pub fn main(a: DesignArgs) -> anyhow::Result<ExitCode> {
         progress: true,
         time_limit: a.time_limit,
         max_iterations: None,
+        rigidity: true,
     };
     let mut trace = match &a.trace {
         Some(p) => match std::fs::File::create(p) {

@@ -42,7 +42,32 @@ pub struct GainsFile {
     /// own row of each, and switches when the operator's directive names another formation.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub reshapes: Vec<ReshapeGains>,
+    /// The designer's universal-rigidity report on the formation and its sensing graph (the
+    /// paper's sufficient condition; docs/DESIGNER.md). Informational: agents ignore it, and
+    /// files written before it existed load without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rigidity: Option<RigidityRecord>,
 }
+
+/// Whether the sensing graph is universally rigid for the formation, as the designer found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigidityRecord {
+    /// `"certified"`, `"not certified"` or `"not checked"`.
+    pub verdict: String,
+    /// The one-line report, e.g. `universally rigid (certified: PSD stress of rank n-d-1,
+    /// edge directions not on a conic)` or `not certified (reason)`.
+    pub summary: String,
+    /// Optimal lambda_min of the stress SDP (trace-normalised, mean 1), when it was solved.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stress_lambda: Option<f64>,
+    /// Whether the edge directions lie on a conic at infinity, when tested.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub on_conic: Option<bool>,
+}
+
+/// The verdicts a [`RigidityRecord`] may carry.
+pub const RIGIDITY_VERDICTS: [&str; 3] = ["certified", "not certified", "not checked"];
 
 /// One more formation's gains (same normalisation; its own `k_d` and `k_v`, which the
 /// designer ties to that formation's `lambda_min`).
@@ -134,6 +159,18 @@ impl GainsFile {
                     self.normalisation
                 ),
             ));
+        }
+        if let Some(r) = &self.rigidity {
+            if !RIGIDITY_VERDICTS.contains(&r.verdict.as_str()) {
+                return Err(ConfigError::new(
+                    path,
+                    Some("rigidity.verdict"),
+                    format!(
+                        "unknown rigidity verdict `{}` (expected \"certified\", \"not certified\" or \"not checked\")",
+                        r.verdict
+                    ),
+                ));
+            }
         }
         finite(path, "lambda_min", self.lambda_min)?;
         for (name, v) in [("k_d", self.k_d), ("k_v", self.k_v)] {
@@ -273,6 +310,7 @@ mod tests {
         };
         GainsFile {
             reshapes: Vec::new(),
+            rigidity: None,
             version: 1,
             formation: "t".into(),
             normalisation: "trace".into(),
@@ -324,12 +362,28 @@ mod tests {
     }
 
     #[test]
-    fn flown_normalisation_loads() {
+    fn flown_normalisation_and_rigidity_record_load() {
         let p = Path::new("g.json");
         let mut g = sample();
         g.normalisation = "flown".into();
+        g.rigidity = Some(RigidityRecord {
+            verdict: "certified".into(),
+            summary: "universally rigid (certified: complete graph: every distance is sensed)".into(),
+            stress_lambda: None,
+            on_conic: None,
+        });
         let text = serde_json::to_string(&g).unwrap();
         assert_eq!(GainsFile::parse(p, &text).unwrap(), g);
+
+        // A file written before the field existed has none, and still loads.
+        let old = serde_json::to_string(&sample()).unwrap();
+        assert!(!old.contains("rigidity"));
+        assert_eq!(GainsFile::parse(p, &old).unwrap().rigidity, None);
+
+        g.rigidity.as_mut().unwrap().verdict = "maybe".into();
+        let err = GainsFile::parse(p, &serde_json::to_string(&g).unwrap()).unwrap_err();
+        assert_eq!(err.field.as_deref(), Some("rigidity.verdict"));
+        g.rigidity = None;
         g.normalisation = "as-flown".into();
         let err = GainsFile::parse(p, &serde_json::to_string(&g).unwrap()).unwrap_err();
         assert!(err.to_string().contains("\"flown\""), "{err}");

@@ -259,6 +259,8 @@ pub struct Report {
     /// divided out (flown: the optimum with ||A||_2 <= 10, so its largest eigenvalue is
     /// `measured.lambda_max * rescaled_by`).
     pub rescaled_by: Option<f64>,
+    /// Whether the graph is universally rigid for the formation (informational).
+    pub rigidity: crate::rigidity::Rigidity,
 }
 
 impl Report {
@@ -299,6 +301,7 @@ impl fmt::Display for Report {
             if m.structure_ok { "exact" } else { "VIOLATED" }
         )?;
         writeln!(f, "{}", self.graph)?;
+        writeln!(f, "rigidity: {} [{:.3} s]", self.rigidity, self.rigidity.time)?;
         if let (Some(bound), Some(gap)) = (self.bound, self.gap()) {
             let pinf = self.solves.iter().filter_map(|s| s.pinf).fold(0.0f64, f64::max);
             writeln!(

@@ -56,7 +56,9 @@ pub fn complete_graph_gains(
     let measured = checks::measure(&ar, &geometry, &edges);
     measured.validate()?;
     let lambda_min = measured.lambda_min;
-    let gains = gains_file(formation, &ar, &edges, opts, lambda_min, geometry.kernel_dim());
+    let mut gains = gains_file(formation, &ar, &edges, opts, lambda_min, geometry.kernel_dim());
+    // Complete: certified without a solve.
+    gains.rigidity = Some(crate::rigidity::check(&geometry, &edges).record());
     Ok((gains, measured))
 }
 

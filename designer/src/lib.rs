@@ -34,6 +34,8 @@ pub mod ipm;
 mod kernel;
 mod linalg;
 mod progress;
+/// The universal-rigidity report (the paper's sufficient condition on the graph).
+pub mod rigidity;
 mod sdp;
 mod split_ipm;
 mod switching;
@@ -52,6 +54,7 @@ pub use error::DesignError;
 pub use graph::GraphSummary;
 pub use kernel::PLANAR_STD_Z;
 pub use progress::{clock, SolverIteration};
+pub use rigidity::Rigidity;
 pub use sdp::SolveStats;
 pub use switching::Switching;
 
@@ -190,6 +193,10 @@ pub struct DesignOptions {
     pub time_limit: Option<Duration>,
     /// The same with an iteration cap per block instead of a clock (deterministic).
     pub max_iterations: Option<u32>,
+    /// Report whether the graph is universally rigid for the formation (the paper's
+    /// sufficient condition; [`rigidity`]). On by default; a small SDP up to
+    /// [`rigidity::MAX_AGENTS`] agents, "not checked" above. Off, the report says so.
+    pub rigidity: bool,
 }
 
 impl DesignOptions {
@@ -221,6 +228,7 @@ impl Default for DesignOptions {
             progress: false,
             time_limit: None,
             max_iterations: None,
+            rigidity: true,
         }
     }
 }
@@ -342,7 +350,13 @@ pub fn design_observed(
         });
     }
 
-    let gains = gains_file(formation, &ar, &edges, opts, lambda_min, geometry.kernel_dim());
+    let rigidity = if opts.rigidity {
+        rigidity::check(&geometry, &edges)
+    } else {
+        Rigidity::not_requested()
+    };
+    let mut gains = gains_file(formation, &ar, &edges, opts, lambda_min, geometry.kernel_dim());
+    gains.rigidity = Some(rigidity.record());
     let solve_time = solved.stats.iter().map(|s| s.solve_time).sum();
     let report = Report {
         formation: formation.name.clone(),
@@ -362,6 +376,7 @@ pub fn design_observed(
         limited: solved.limited.then(|| limit_description(opts)),
         total_time: start.elapsed().as_secs_f64(),
         rescaled_by,
+        rigidity,
     };
     Ok(Design {
         gains,
@@ -741,5 +756,6 @@ fn gains_file(
         k_d: opts.scale_gain * lambda_min,
         k_v: opts.vertical_gain * lambda_min,
         agents,
+        rigidity: None,
     }
 }

@@ -262,9 +262,10 @@ fn check_reports_a_working_graph() {
     );
 }
 
-/// `--normalisation flown` is the authors' flown design with their k_d = 0.3 Kd.
+/// `--normalisation flown` is the authors' flown design with their k_d = 0.3 Kd, and every
+/// design prints and records the universal-rigidity report.
 #[test]
-fn flown_preset() {
+fn flown_preset_and_rigidity_report() {
     let dir = scratch("design-flown");
     let f = write(
         &dir,
@@ -292,6 +293,10 @@ fn flown_preset() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(stdout.contains("normalisation flown"), "{stdout}");
+    assert!(
+        stdout.contains("rigidity: universally rigid (certified"),
+        "{stdout}"
+    );
     let g = read_json(&out);
     assert_eq!(g["normalisation"], "flown");
     assert!(
@@ -300,8 +305,9 @@ fn flown_preset() {
         g["lambda_min"]
     );
     assert!((g["k_d"].as_f64().unwrap() - 0.375).abs() < 1e-7, "{}", g["k_d"]);
+    assert_eq!(g["rigidity"]["verdict"], "certified");
 
-    // An explicit --scale-gain wins.
+    // An explicit --scale-gain wins; the sparse pyramid designs but is not certified.
     let o = skein(
         &[
             "design",
@@ -315,8 +321,11 @@ fn flown_preset() {
         ],
         Duration::from_secs(60),
     );
+    let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("rigidity: not certified ("), "{stdout}");
     let g = read_json(&out);
     let (l, kd) = (g["lambda_min"].as_f64().unwrap(), g["k_d"].as_f64().unwrap());
     assert!((kd - 0.2 * l).abs() < 1e-12, "{kd} vs {l}");
+    assert_eq!(g["rigidity"]["verdict"], "not certified");
 }
