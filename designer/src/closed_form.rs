@@ -48,14 +48,17 @@ pub fn complete_graph_gains(
             .collect(),
     );
     let mut ar = -params.assemble(n, &edges);
-    if opts.normalisation == Normalisation::MaxEntry {
+    // The flown design's optimum on a complete graph is 10 (I - P): the same direction.
+    if matches!(opts.normalisation, Normalisation::MaxEntry | Normalisation::Flown) {
         let s = ar.amax();
         ar /= s;
     }
     let measured = checks::measure(&ar, &geometry, &edges);
     measured.validate()?;
     let lambda_min = measured.lambda_min;
-    let gains = gains_file(formation, &ar, &edges, opts, lambda_min, geometry.kernel_dim());
+    let mut gains = gains_file(formation, &ar, &edges, opts, lambda_min, geometry.kernel_dim());
+    // Complete: certified without a solve.
+    gains.rigidity = Some(crate::rigidity::check(&geometry, &edges).record());
     Ok((gains, measured))
 }
 
