@@ -313,12 +313,13 @@ impl Outcome {
 /// One law's outcome of one row, as a table cell.
 fn cell(s: &Summary, o: Outcome) -> String {
     format!(
-        "{} {:.3}% / {} / {:.3} m / {}",
+        "{} {:.3}% / {} / {:.3} m / {} / {}",
         o.label(),
         s.formation_error * 100.0,
         s.time_to_converge_s.map_or("-".into(), |t| format!("{t:.1} s")),
         s.min_separation_m,
-        s.collisions
+        s.collisions,
+        s.ground_contacts
     )
 }
 
@@ -359,7 +360,7 @@ fn summary_json(s: &Summary, o: Outcome, run: &std::path::Path) -> serde_json::V
         "outcome": o.name(),
         "converged": s.converged, "formation_error": s.formation_error,
         "time_to_converge_s": s.time_to_converge_s, "min_separation_m": s.min_separation_m,
-        "collisions": s.collisions, "max_tilt_deg": s.max_tilt_deg,
+        "collisions": s.collisions, "ground_contacts": s.ground_contacts, "max_tilt_deg": s.max_tilt_deg,
         "max_gravity_error_deg": s.max_gravity_error_deg, "sim_time_s": s.sim_time_s,
         "run": run.display().to_string(),
     })
@@ -406,7 +407,7 @@ fn seeded(a: &RobustnessArgs, laws: &[Law], n: u64) -> anyhow::Result<ExitCode> 
                 continue;
             }
             let mut counts = std::collections::BTreeMap::<&str, u64>::new();
-            let (mut worst, mut collisions, mut times) = (0.0f64, 0u64, Vec::new());
+            let (mut worst, mut collisions, mut ground, mut times) = (0.0f64, 0u64, 0u64, Vec::new());
             for seed in 1..=n {
                 let mut setup = row.setup.clone();
                 setup.seed = seed;
@@ -417,6 +418,7 @@ fn seeded(a: &RobustnessArgs, laws: &[Law], n: u64) -> anyhow::Result<ExitCode> 
                 let (s, o) = fly_row(&setup, law, &dir, &a.out, Mode::from_flag(a.in_process))?;
                 *counts.entry(o.name()).or_default() += 1;
                 collisions += s.collisions;
+                ground += s.ground_contacts;
                 if o == Outcome::Converged {
                     worst = worst.max(s.formation_error);
                     times.extend(s.time_to_converge_s);
@@ -432,7 +434,7 @@ fn seeded(a: &RobustnessArgs, laws: &[Law], n: u64) -> anyhow::Result<ExitCode> 
                 .get(times.len() / 2)
                 .map_or("-".into(), |t| format!("{t:.1} s"));
             cells.push(format!(
-                "{c}/{n}{} / worst {:.3}% / median {median} / {collisions} collisions",
+                "{c}/{n}{} / worst {:.3}% / median {median} / {collisions} collisions / {ground} ground contacts",
                 if others.is_empty() {
                     String::new()
                 } else {
@@ -442,7 +444,7 @@ fn seeded(a: &RobustnessArgs, laws: &[Law], n: u64) -> anyhow::Result<ExitCode> 
             ));
             entry[law.name()] = serde_json::json!({
                 "seeds": n, "outcomes": counts, "worst_converged_error": worst,
-                "collisions": collisions, "median_time_to_converge_s": times.get(times.len() / 2),
+                "collisions": collisions, "ground_contacts": ground, "median_time_to_converge_s": times.get(times.len() / 2),
             });
         }
         let line = format!(
@@ -462,7 +464,7 @@ fn seeded(a: &RobustnessArgs, laws: &[Law], n: u64) -> anyhow::Result<ExitCode> 
         a.out.join("robustness-seeds.json"),
         serde_json::to_string_pretty(&json)? + "\n",
     )?;
-    println!("each cell: converged/seeds (other outcomes) / worst error of the converged / median time to converge / collisions");
+    println!("each cell: converged/seeds (other outcomes) / worst error of the converged / median time to converge / collisions / ground contacts, summed");
     println!("written: {}", a.out.join("robustness-seeds.md").display());
     Ok(ExitCode::SUCCESS)
 }
@@ -542,7 +544,7 @@ pub fn main(a: RobustnessArgs) -> anyhow::Result<ExitCode> {
         a.out.join("robustness.json"),
         serde_json::to_string_pretty(&json)? + "\n",
     )?;
-    println!("each cell: converged, final error / time to converge / smallest separation / collisions");
+    println!("each cell: converged, final error / time to converge / smallest separation / collisions / ground contacts");
     println!("written: {}", a.out.join("robustness.md").display());
     Ok(ExitCode::SUCCESS)
 }

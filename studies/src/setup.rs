@@ -35,8 +35,8 @@ pub struct Setup {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Law {
     /// The paper as its authors flew it: law (2) exactly (no vertical-offset term), the
-    /// gains of their experiment code (`[design] normalisation = "max-entry"`, the flown
-    /// design on the complete graphs studies use, `scale_gain = 0.3`: k_d = 0.3 Kd), and
+    /// gains of their experiment code (`[design] normalisation = "flown"`: the spectral-norm
+    /// bound, the largest entry scaled to 1, `scale_gain = 0.3`: k_d = 0.3 Kd), and
     /// their avoidance (50 headings, stop when blocked, radius 0.45 m, activation 0.55 m).
     Paper,
     /// Skein's defaults: law (2) plus the vertical-offset term, trace-normalised gains
@@ -57,7 +57,7 @@ impl Law {
         match self {
             Law::Paper => &[
                 ("agent", "vertical_term = false"),
-                ("design", "normalisation = \"max-entry\"\nscale_gain = 0.3"),
+                ("design", "normalisation = \"flown\"\nscale_gain = 0.3"),
                 (
                     "avoidance",
                     "mode = \"grid\"\nescape = \"none\"\nradius = 0.45\nactivation = 0.55",

@@ -76,10 +76,11 @@ fn study(only: &str) -> Vec<Value> {
                 "{name} ({law}): outcome and converged agree"
             );
             let expected = format!(
-                "{label} {error:.3}% / {} / {:.3} m / {}",
+                "{label} {error:.3}% / {} / {:.3} m / {} / {}",
                 t.map_or("-".into(), |t| format!("{t:.1} s")),
                 o["min_separation_m"].as_f64().unwrap(),
-                o["collisions"]
+                o["collisions"],
+                o["ground_contacts"]
             );
             assert_eq!(cell, expected, "{name} ({law}): {line}");
 
@@ -93,6 +94,7 @@ fn study(only: &str) -> Vec<Value> {
                 "time_to_converge_s",
                 "min_separation_m",
                 "collisions",
+                "ground_contacts",
                 "max_tilt_deg",
                 "max_gravity_error_deg",
                 "sim_time_s",
@@ -216,6 +218,9 @@ fn the_paper_replay_ends_upside_down_with_law_2_and_converges_with_skeins_term()
     for law in ["paper", "skein"] {
         assert_eq!(r[law]["collisions"], 0, "{law}: {r}");
     }
+    // Upside down, the apex is pressed to the ground: law (2)'s mirror is not harmless.
+    assert!(r["paper"]["ground_contacts"].as_u64().unwrap() >= 1, "{r}");
+    assert_eq!(r["skein"]["ground_contacts"], 0, "{r}");
 }
 
 /// `skein robustness --seeds N --noise M --only ONLY --in-process`: robustness-seeds.json.
