@@ -63,6 +63,14 @@ enum Command {
     Land(ops::OpArgs),
     /// Emergency stop: every vehicle stops at once and lands.
     Estop(ops::OpArgs),
+    /// Move a running swarm's formation by X,Y,Z metres (world frame), live.
+    Move(ops::MoveArgs),
+    /// Turn a running swarm's formation about its vertical axis, live.
+    Turn(ops::TurnArgs),
+    /// Scale a running swarm's formation, live.
+    Scale(ops::ScaleArgs),
+    /// Switch a running swarm to another of its pre-designed formations, live.
+    Reshape(ops::ReshapeArgs),
     /// Build container images (router, world, agent) FROM scratch, without a registry.
     Images(containers::ImagesArgs),
     /// Write a docker-compose directory for a scenario (router, world, one service per agent).
@@ -100,6 +108,22 @@ fn main() -> ExitCode {
         Command::Status(a) => ops::status(a),
         Command::Land(a) => ops::act(a, skein_protocol::OperatorAction::Land),
         Command::Estop(a) => ops::act(a, skein_protocol::OperatorAction::EmergencyStop),
+        Command::Move(a) => ops::maneuver(&a.target, a.maneuver()),
+        Command::Turn(a) => ops::maneuver(
+            &a.target,
+            skein_protocol::LiveManeuver::Rotate {
+                angle_deg: a.deg,
+                rate_deg_s: a.rate,
+            },
+        ),
+        Command::Scale(a) => ops::maneuver(
+            &a.target,
+            skein_protocol::LiveManeuver::Scale {
+                factor: a.factor,
+                rate: a.rate,
+            },
+        ),
+        Command::Reshape(a) => ops::maneuver(&a.target, skein_protocol::LiveManeuver::Reshape { formation: a.to }),
         Command::Images(a) => containers::images(a),
         Command::Compose(a) => containers::compose(a),
         Command::Router(a) => return skein_deploy::router::main(a),

@@ -1,4 +1,5 @@
-//! `skein status`, `skein land`, `skein estop`: act on a running swarm (see
+//! `skein status`, `skein land`, `skein estop`, and the live maneuvers `skein move`,
+//! `skein turn`, `skein scale`, `skein reshape`: act on a running swarm (see
 //! `skein_deploy::operator`).
 
 use std::process::ExitCode;
@@ -6,7 +7,7 @@ use std::time::Duration;
 
 use clap::Args;
 use skein_deploy::operator::{self, TargetArgs};
-use skein_protocol::OperatorAction;
+use skein_protocol::{LiveManeuver, OperatorAction};
 
 #[derive(Args)]
 pub struct StatusArgs {
@@ -51,6 +52,96 @@ pub fn status(a: StatusArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `skein move`: translate the formation.
+#[derive(Args)]
+pub struct MoveArgs {
+    #[command(flatten)]
+    pub target: TargetArgs,
+    /// Displacement of the formation's centroid, world frame (m): X,Y,Z.
+    #[arg(long, required = true, value_delimiter = ',', num_args = 3, allow_negative_numbers = true)]
+    pub by: Vec<f64>,
+    /// Speed along the way (m/s).
+    #[arg(long, default_value_t = 0.2)]
+    pub speed: f64,
+}
+
+/// `skein turn`: rotate the formation about the vertical through its centroid.
+#[derive(Args)]
+pub struct TurnArgs {
+    #[command(flatten)]
+    pub target: TargetArgs,
+    /// Angle, counter-clockwise seen from above (degrees; negative turns clockwise).
+    #[arg(long, allow_negative_numbers = true)]
+    pub deg: f64,
+    /// Turn rate (degrees per second).
+    #[arg(long, default_value_t = 10.0)]
+    pub rate: f64,
+}
+
+/// `skein scale`: grow or shrink the formation.
+#[derive(Args)]
+pub struct ScaleArgs {
+    #[command(flatten)]
+    pub target: TargetArgs,
+    /// Factor on the formation's size (0.1 to 10).
+    #[arg(long)]
+    pub factor: f64,
+    /// Rate of change, as a fraction of the starting size per second.
+    #[arg(long, default_value_t = 0.1)]
+    pub rate: f64,
+}
+
+/// `skein reshape`: switch to another pre-designed formation.
+#[derive(Args)]
+pub struct ReshapeArgs {
+    #[command(flatten)]
+    pub target: TargetArgs,
+    /// The formation: 0 is the scenario's own, 1, 2, ... its `[[maneuvers]] kind =
+    /// "reshape"` targets in order (their gains were designed before the flight).
+    #[arg(long)]
+    pub to: u32,
+}
+
+impl MoveArgs {
+    pub fn maneuver(&self) -> LiveManeuver {
+        LiveManeuver::Translate {
+            by: [self.by[0], self.by[1], self.by[2]],
+            speed: self.speed,
+        }
+    }
+}
+
+/// Send a live maneuver; the same checks the receivers make come first, so a bad value
+/// is refused here with the reason.
+pub fn maneuver(target: &TargetArgs, m: LiveManeuver) -> anyhow::Result<ExitCode> {
+    let probe = skein_protocol::encode(&skein_protocol::OperatorCmd {
+        seq: 1,
+        action: OperatorAction::Maneuver(m),
+    });
+    if let Err(e) = skein_protocol::decode::<skein_protocol::OperatorCmd>(&probe) {
+        eprintln!("skein {}: {e}", verb(&m));
+        return Ok(ExitCode::from(2));
+    }
+    let target = target.resolve()?;
+    let ack = runtime()?.block_on(operator::send(&target, OperatorAction::Maneuver(m)))?;
+    println!(
+        "{}: the world took it in (phase {}, {} maneuver(s) started so far; it starts once those before it are done)",
+        verb(&m),
+        ack.phase.name(),
+        ack.maneuvers_started
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn verb(m: &LiveManeuver) -> &'static str {
+    match m {
+        LiveManeuver::Translate { .. } => "move",
+        LiveManeuver::Rotate { .. } => "turn",
+        LiveManeuver::Scale { .. } => "scale",
+        LiveManeuver::Reshape { .. } => "reshape",
+    }
+}
+
 pub fn act(a: OpArgs, action: OperatorAction) -> anyhow::Result<ExitCode> {
     let target = a.target.resolve()?;
     let ack = runtime()?.block_on(operator::send(&target, action))?;
@@ -59,6 +150,7 @@ pub fn act(a: OpArgs, action: OperatorAction) -> anyhow::Result<ExitCode> {
         match action {
             OperatorAction::Land => "land",
             OperatorAction::EmergencyStop => "emergency stop",
+            OperatorAction::Maneuver(m) => verb(&m),
         },
         ack.phase.name(),
         if ack.estopped {

@@ -10,7 +10,7 @@
 //! |---|---|---|---|---|
 //! | `agent-<i>` | `P/agent/<i>/cmd_vel`, `P/agent/<i>/status` | `P/agent/<i>/sensing` | token `P/alive/agent/<i>` | `P/agent/<i>/sensing` |
 //! | `world` | `P/agent/*/sensing`, `P/world/**`, `P/mocap/**` | `P/agent/*/cmd_vel`, `P/operator`, `P/sensing/**` | watch `P/alive/**`, token `P/alive/world` | commands, operator, sensing ticks and status |
-//! | `sensing` | `P/agent/*/sensing`, `P/sensing/**` | `P/mocap/**`, `P/world/**` | watch `P/alive/**`, token `P/alive/sensing` | mocap, world |
+//! | `sensing` | `P/agent/*/sensing`, `P/sensing/**` | `P/mocap/**`, `P/world/**`, `P/operator` | watch `P/alive/**`, token `P/alive/sensing` | mocap, world, operator (live maneuvers) |
 //! | `operator` (launcher, `skein status/land/estop`) | `P/operator` | `P/world/**`, `P/agent/*/status` | watch `P/alive/**` | world, status |
 //! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**`, token `P/alive/observer` | everything |
 //! | `radio` (`skein-crazyflie`, the radio bridge) | `P/radio/**` (telemetry) | `P/agent/*/cmd_vel`, `P/mocap/**`, `P/operator` | – | commands, mocap, operator |
@@ -369,7 +369,7 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
                 "sensing-subscribe",
                 "ingress",
                 &["declare_subscriber"],
-                vec![k("mocap/**"), k("world/**")],
+                vec![k("mocap/**"), k("world/**"), keys.operator()],
             ),
             rule("sensing-watch", "ingress", &LIVELINESS_WATCH, vec![k("alive/**")]),
             rule(
@@ -382,7 +382,7 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
                 "sensing-receive",
                 "egress",
                 &["put"],
-                vec![k("mocap/**"), k("world/**")],
+                vec![k("mocap/**"), k("world/**"), keys.operator()],
             ),
             rule(
                 "sensing-seen",

@@ -111,6 +111,10 @@ pub struct WorldRow {
     pub t_s: f64,
     pub formation_error: f64,
     pub vehicles_without_command: usize,
+    /// The vehicles' centroid (world frame, m).
+    pub centroid: [f64; 3],
+    pub maneuvers_started: u32,
+    pub maneuvers_done: u32,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -217,6 +221,18 @@ pub async fn status(target: &Target, window: Duration) -> anyhow::Result<StatusR
             .iter()
             .filter(|v| v.flags & vehicle_flags::NO_COMMAND != 0)
             .count(),
+        centroid: {
+            let n = ws.vehicles.len().max(1) as f64;
+            let mut c = [0.0; 3];
+            for v in &ws.vehicles {
+                for k in 0..3 {
+                    c[k] += v.pos[k] / n;
+                }
+            }
+            c
+        },
+        maneuvers_started: ws.maneuvers_started,
+        maneuvers_done: ws.maneuvers_done,
     });
     Ok(StatusReport {
         swarm: target.bus.swarm.clone(),
@@ -233,10 +249,15 @@ impl std::fmt::Display for StatusReport {
         match &self.world {
             Some(w) => writeln!(
                 f,
-                ": world {} t={:.1}s formation error {:.3}%{}",
+                ": world {} t={:.1}s formation error {:.3}%{}{}",
                 w.phase,
                 w.t_s,
                 w.formation_error * 100.0,
+                if w.maneuvers_started > 0 {
+                    format!(", maneuvers {} done of {} started", w.maneuvers_done, w.maneuvers_started)
+                } else {
+                    String::new()
+                },
                 if w.vehicles_without_command > 0 {
                     format!(", {} vehicle(s) without a command", w.vehicles_without_command)
                 } else {
@@ -297,6 +318,8 @@ impl std::fmt::Display for StatusReport {
 pub struct Acknowledged {
     pub phase: Phase,
     pub estopped: bool,
+    /// Maneuvers started so far (scripted and live), as the world last said.
+    pub maneuvers_started: u32,
 }
 
 /// Send `action` to the world and wait until its state shows it (landing, or done), re-sending
@@ -353,11 +376,24 @@ pub async fn send(target: &Target, action: OperatorAction) -> anyhow::Result<Ack
                 let done = match action {
                     OperatorAction::Land => matches!(ws.phase, Phase::Landing | Phase::Done),
                     OperatorAction::EmergencyStop => estopped || ws.phase == Phase::Done,
+                    // Taken in: the world's state names this command's seq.
+                    OperatorAction::Maneuver(m) => {
+                        if ws.operator_refused == seq {
+                            bail!(
+                                "the world refused the {} (phase {}): see its log for why \
+                                 (a maneuver needs formation flight; a reshape needs a formation with gains)",
+                                m.name(),
+                                ws.phase.name()
+                            );
+                        }
+                        ws.operator_seq >= seq
+                    }
                 };
                 if done {
                     return Ok(Acknowledged {
                         phase: ws.phase,
                         estopped,
+                        maneuvers_started: ws.maneuvers_started,
                     });
                 }
             }

@@ -163,7 +163,10 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
                     agents[agent as usize] = Some(spawn(agent)?);
                     proto.set_alive(agent, true);
                 }
-                Timed::Operator(a) => world.operator(a),
+                Timed::Operator(a) => {
+                    // A scripted operator fault is land or e-stop, which cannot be refused.
+                    let _ = world.operator(a);
+                }
             }
         }
         if proto.alive_count() == 0 && world.phase() == Phase::Formation {

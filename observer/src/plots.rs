@@ -399,6 +399,10 @@ mod tests {
                 phase,
                 formation_error: 0.5 * (-0.3 * t).exp(),
                 vehicles,
+                operator_seq: 0,
+                operator_refused: 0,
+                maneuvers_done: 0,
+                maneuvers_started: 0,
             });
         }
         Recording {

@@ -490,6 +490,10 @@ mod tests {
                 vehicle(3, [1.0, 1.0, 0.0], 0.0, vehicle_flags::LANDED, 0),
                 vehicle(4, [1.0, 1.05, 0.0], 0.0, vehicle_flags::LANDED, 0),
             ],
+            operator_seq: 0,
+            operator_refused: 0,
+            maneuvers_done: 0,
+            maneuvers_started: 0,
         };
         st.on_sensing(
             &Sensing {

@@ -17,7 +17,10 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
 "vehicles":{{"type":"array","items":{{"type":"object","properties":{{
 "id":{{"type":"integer"}},"pos":{VEC3},"vel":{VEC3},"yaw":{{"type":"number"}},
 "flags":{{"type":"integer","description":"1 no command, 2 landed, 4 e-stop"}},
-"cmd_flags":{{"type":"integer","description":"1 stale, 2 avoiding, 4 blocked"}}}}}}}}}}}}"#
+"cmd_flags":{{"type":"integer","description":"1 stale, 2 avoiding, 4 blocked"}}}}}}}},
+"operator_seq":{{"type":"integer","description":"last operator command taken in"}},
+"operator_refused":{{"type":"integer","description":"last operator command refused"}},
+"maneuvers_started":{{"type":"integer"}},"maneuvers_done":{{"type":"integer"}}}}}}"#
             ),
         ),
         Kind::Sensing => (
@@ -307,6 +310,10 @@ mod tests {
                     flags: 0,
                     cmd_flags: 0,
                 }],
+                operator_seq: 3,
+                operator_refused: 2,
+                maneuvers_started: 1,
+                maneuvers_done: 0,
             },
         );
         check(

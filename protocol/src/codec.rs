@@ -173,7 +173,33 @@ impl Validate for CmdVel {
 
 impl Validate for OperatorCmd {
     fn validate(&self) -> Result<(), String> {
-        Ok(())
+        let OperatorAction::Maneuver(m) = &self.action else {
+            return Ok(());
+        };
+        let within = |name: &str, v: f64, lo: f64, hi: f64| -> Result<(), String> {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!("{} {name} {v} is not in [{lo}, {hi}]", m.name()))
+            }
+        };
+        match *m {
+            LiveManeuver::Translate { by, speed } => {
+                check_vec("translate by", &by)?;
+                let d = (by[0] * by[0] + by[1] * by[1] + by[2] * by[2]).sqrt();
+                within("distance", d, 0.0, 100.0)?;
+                within("speed", speed, 1e-3, 5.0)
+            }
+            LiveManeuver::Rotate { angle_deg, rate_deg_s } => {
+                within("angle_deg", angle_deg, -3600.0, 3600.0)?;
+                within("rate_deg_s", rate_deg_s, 1e-3, 360.0)
+            }
+            LiveManeuver::Scale { factor, rate } => {
+                within("factor", factor, 0.1, 10.0)?;
+                within("rate", rate, 1e-3, 10.0)
+            }
+            LiveManeuver::Reshape { formation } => within("formation", formation as f64, 0.0, 1023.0),
+        }
     }
 }
 
@@ -289,6 +315,73 @@ mod tests {
                 },
                 Measurement { id: 1, rel: [0.0; 3] },
             ],
+        }
+    }
+
+    #[test]
+    fn live_maneuvers_round_trip_and_bad_values_are_refused() {
+        let cmd = |m: LiveManeuver| OperatorCmd {
+            seq: 9,
+            action: OperatorAction::Maneuver(m),
+        };
+        for m in [
+            LiveManeuver::Translate {
+                by: [1.0, -2.0, 0.5],
+                speed: 0.3,
+            },
+            LiveManeuver::Rotate {
+                angle_deg: -90.0,
+                rate_deg_s: 10.0,
+            },
+            LiveManeuver::Scale { factor: 1.5, rate: 0.1 },
+            LiveManeuver::Reshape { formation: 2 },
+        ] {
+            let c = cmd(m);
+            assert_eq!(decode::<OperatorCmd>(&encode(&c)).unwrap(), c);
+        }
+        for (m, why) in [
+            (
+                LiveManeuver::Translate {
+                    by: [f64::NAN, 0.0, 0.0],
+                    speed: 0.3,
+                },
+                "non-finite",
+            ),
+            (
+                LiveManeuver::Translate {
+                    by: [1.0, 0.0, 0.0],
+                    speed: 50.0,
+                },
+                "translate speed 50 is not in [0.001, 5]",
+            ),
+            (
+                LiveManeuver::Translate {
+                    by: [1000.0, 0.0, 0.0],
+                    speed: 0.3,
+                },
+                "translate distance 1000 is not in [0, 100]",
+            ),
+            (
+                LiveManeuver::Rotate {
+                    angle_deg: 10.0,
+                    rate_deg_s: 0.0,
+                },
+                "rotate rate_deg_s 0 is not in",
+            ),
+            (LiveManeuver::Scale { factor: 0.0, rate: 0.1 }, "scale factor 0 is not in [0.1, 10]"),
+            (
+                LiveManeuver::Scale {
+                    factor: 2.0,
+                    rate: f64::INFINITY,
+                },
+                "scale rate inf is not in",
+            ),
+            (LiveManeuver::Reshape { formation: 5000 }, "reshape formation 5000"),
+        ] {
+            match decode::<OperatorCmd>(&encode(&cmd(m))) {
+                Err(DecodeError::Invalid(e)) => assert!(e.contains(why), "{e} (expected {why})"),
+                other => panic!("{m:?}: {other:?}"),
+            }
         }
     }
 

@@ -7,7 +7,7 @@
 //! | `skein/v1/<swarm>/agent/<id>/status` | agent `id` | tools | [`AgentStatus`](crate::AgentStatus) |
 //! | `skein/v1/<swarm>/alive/agent/<id>` | liveliness token of agent `id` | world, launcher | – |
 //! | `skein/v1/<swarm>/alive/observer` | liveliness token of the observer (recorder, live view) | launcher | – |
-//! | `skein/v1/<swarm>/operator` | `skein` (operator) | world | [`OperatorCmd`](crate::OperatorCmd) |
+//! | `skein/v1/<swarm>/operator` | `skein` (operator) | world, sensing service, radio bridge | [`OperatorCmd`](crate::OperatorCmd) |
 //! | `skein/v1/<swarm>/world/state` | world | observers, tests | [`WorldState`](crate::WorldState) |
 //! | `skein/v1/<swarm>/world/summary` | world (end of mission) | launcher | [`Summary`](crate::Summary) JSON |
 //! | `skein/v1/<swarm>/mocap/frame` | mocap bridge or the world's fake Vicon | sensing service | [`MocapFrame`](crate::MocapFrame) |

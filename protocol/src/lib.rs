@@ -26,4 +26,4 @@ pub use keys::{KeyError, Keys};
 pub use msg::*;
 
 /// Bumped on any incompatible change to a message layout or key.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;

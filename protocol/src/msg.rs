@@ -77,15 +77,45 @@ pub struct CmdVel {
 }
 
 /// Operator commands, for the whole swarm.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum OperatorAction {
     /// Land every vehicle now, then end the mission.
     Land,
     /// Cut every vehicle's velocity to zero at once and land; wins over any agent command.
     EmergencyStop,
+    /// Move, turn, scale or reshape the formation now (after any maneuver still running),
+    /// as a scripted `[[maneuvers]]` entry would. The sensing side turns it into each
+    /// agent's directive; no agent hears it directly (docs/MANEUVERS.md).
+    Maneuver(LiveManeuver),
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// A maneuver commanded live: `skein move`, `skein turn`, `skein scale`, `skein reshape`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum LiveManeuver {
+    /// Move the formation by `by` (world frame, m) at `speed` (m/s).
+    Translate { by: [f64; 3], speed: f64 },
+    /// Turn it about the vertical through its centroid by `angle_deg` (counter-clockwise
+    /// seen from above) at `rate_deg_s`.
+    Rotate { angle_deg: f64, rate_deg_s: f64 },
+    /// Multiply its size by `factor` at `rate` x the starting size per second.
+    Scale { factor: f64, rate: f64 },
+    /// Switch to pre-designed formation `formation`: 0 is the scenario's own, 1.. its
+    /// reshape targets in order (their gains were designed before the flight).
+    Reshape { formation: u32 },
+}
+
+impl LiveManeuver {
+    pub fn name(&self) -> &'static str {
+        match self {
+            LiveManeuver::Translate { .. } => "translate",
+            LiveManeuver::Rotate { .. } => "rotate",
+            LiveManeuver::Scale { .. } => "scale",
+            LiveManeuver::Reshape { .. } => "reshape",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct OperatorCmd {
     pub seq: u64,
     pub action: OperatorAction,
@@ -148,6 +178,16 @@ pub struct WorldState {
     pub phase: Phase,
     pub formation_error: f64,
     pub vehicles: Vec<VehicleState>,
+    /// `seq` of the last operator command the world took in (0: none yet): how `skein
+    /// land`, `skein move`, ... know they were heard.
+    pub operator_seq: u64,
+    /// `seq` of the last operator command the world refused (0: none): a live maneuver
+    /// outside formation flight, or a reshape to a formation without gains.
+    pub operator_refused: u64,
+    /// Maneuvers started so far, scripted and live, and those whose commanded motion has
+    /// ended.
+    pub maneuvers_started: u32,
+    pub maneuvers_done: u32,
 }
 
 /// An agent's health counters, published about once a second on its status key.

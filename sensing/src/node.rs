@@ -17,7 +17,7 @@ use anyhow::anyhow;
 use skein_bus::zenoh;
 use skein_config::scenario::ClockMode;
 use skein_config::Scenario;
-use skein_protocol::{decode, encode, Keys, MocapFrame, SensingStatus, SimTick};
+use skein_protocol::{decode, encode, Keys, MocapFrame, OperatorCmd, SensingStatus, SimTick};
 use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 
@@ -31,6 +31,7 @@ pub struct SensingNode {
 enum Event {
     Frame(Result<MocapFrame, String>, Instant),
     Tick(SimTick),
+    Operator(OperatorCmd),
 }
 
 /// How often counters go out on the status key.
@@ -70,6 +71,19 @@ impl SensingNode {
             })
             .await
             .map_err(|e| anyhow!("subscribe to ticks: {e}"))?;
+        // The operator's live maneuvers (`skein move`, ...): the directive is the sensing
+        // side's to give. The ACL lets only the operator's login publish here.
+        let otx = tx.clone();
+        let _operator_sub = session
+            .declare_subscriber(keys.operator())
+            .callback(move |s| match decode::<OperatorCmd>(&s.payload().to_bytes()) {
+                Ok(c) => {
+                    let _ = otx.send(Event::Operator(c));
+                }
+                Err(e) => tracing::warn!("dropped operator command: {e}"),
+            })
+            .await
+            .map_err(|e| anyhow!("subscribe to operator: {e}"))?;
         drop(tx);
 
         // Lock-step: nothing may be lost (the world waits for it anyway). Real time: a late
@@ -166,6 +180,13 @@ impl SensingNode {
                                 tracing::warn!(count = drops, "dropped mocap frame: {e}");
                             }
                         }
+                    }
+                }
+                Event::Operator(cmd) => {
+                    if let Err(e) = svc.operator(&cmd) {
+                        tracing::warn!("operator command refused: {e}");
+                    } else {
+                        tracing::info!(action = ?cmd.action, "operator command");
                     }
                 }
                 Event::Tick(tick) if !lockstep => {

@@ -6,7 +6,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use skein_config::Scenario;
-use skein_protocol::{MocapFrame, Sensing, SensingStatus, SensingTick};
+use skein_protocol::{MocapFrame, OperatorAction, OperatorCmd, Sensing, SensingStatus, SensingTick};
 
 use crate::frames::frame_rotation;
 use crate::measure::{MeasureOpts, RateGate};
@@ -28,6 +28,14 @@ pub struct SensingService {
     last_step: Option<u64>,
     /// The operator's maneuvers (`[[maneuvers]]`): what goes out with each measurement.
     steering: Steering,
+    /// Time of the last measurement: a live maneuver starts there.
+    last_now_s: f64,
+    /// `seq` of the last operator command taken in (the sender re-sends until the world
+    /// acknowledges; a maneuver must run once).
+    last_operator_seq: u64,
+    /// Live maneuvers taken in and refused (`skein move`, ...).
+    pub live_accepted: u64,
+    pub live_refused: u64,
 }
 
 /// What a lock-step tick asks of the service.
@@ -56,6 +64,34 @@ impl SensingService {
             gate: RateGate::new(sc.sensing.rate_hz),
             last_step: None,
             steering: Steering::new(sc),
+            last_now_s: 0.0,
+            last_operator_seq: 0,
+            live_accepted: 0,
+            live_refused: 0,
+        }
+    }
+
+    /// An operator command. Only maneuvers concern the sensing side (landing and e-stop
+    /// belong to the vehicles' side): the maneuver joins the plan at the last measurement's
+    /// time, so the next directives carry it. Refused: a reshape to a formation the agents
+    /// have no gains for.
+    pub fn operator(&mut self, cmd: &OperatorCmd) -> Result<(), String> {
+        let OperatorAction::Maneuver(m) = &cmd.action else {
+            return Ok(());
+        };
+        if cmd.seq <= self.last_operator_seq {
+            return Ok(());
+        }
+        self.last_operator_seq = cmd.seq;
+        match self.steering.push_live(m, self.last_now_s) {
+            Ok(()) => {
+                self.live_accepted += 1;
+                Ok(())
+            }
+            Err(e) => {
+                self.live_refused += 1;
+                Err(e)
+            }
         }
     }
 
@@ -83,6 +119,7 @@ impl SensingService {
 
     /// Real time: every agent's measurement now.
     pub fn measure(&mut self, now_s: f64, seq: u64, stamp_ns: u64) -> Vec<Sensing> {
+        self.last_now_s = now_s;
         let mut out = self.tracker.measure(
             now_s,
             seq,

@@ -20,7 +20,7 @@
 use skein_config::geometry::{centroid, dist, formation_error, Placement};
 use skein_config::scenario::{Feedforward, Maneuver, ManeuverKind, Path3, Steering as SteeringCfg, Trigger};
 use skein_config::Scenario;
-use skein_protocol::Directive;
+use skein_protocol::{Directive, LiveManeuver};
 
 /// A placement of the commanded formation: its centroid and its rotation about z.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -151,6 +151,49 @@ impl Steering {
 
     pub fn has_plan(&self) -> bool {
         !self.plan.is_empty()
+    }
+
+    /// Maneuvers started so far (scripted and live).
+    pub fn started(&self) -> usize {
+        self.next
+    }
+
+    /// Maneuvers whose commanded motion has ended.
+    pub fn done(&self) -> usize {
+        self.log.iter().filter(|l| l.reference_done_s.is_some()).count()
+    }
+
+    /// A maneuver commanded live (`skein move`, ...): it joins the plan and starts at time
+    /// `t_s`, or when the maneuvers before it are done. A reshape must name a formation
+    /// whose gains the agents have (the scenario's own, or one of its reshape targets).
+    pub fn push_live(&mut self, m: &LiveManeuver, t_s: f64) -> Result<(), String> {
+        let kind = match *m {
+            LiveManeuver::Translate { by, speed } => ManeuverKind::Translate {
+                path: Path3::By(by),
+                speed,
+            },
+            LiveManeuver::Rotate { angle_deg, rate_deg_s } => ManeuverKind::Rotate { angle_deg, rate_deg_s },
+            LiveManeuver::Scale { factor, rate } => ManeuverKind::Scale { factor, rate },
+            LiveManeuver::Reshape { formation } => {
+                let f = formation as usize;
+                if f >= self.shapes.len() {
+                    return Err(format!(
+                        "reshape to formation {f}: this mission has formations 0..{} (the scenario's and its reshape targets)",
+                        self.shapes.len() - 1
+                    ));
+                }
+                ManeuverKind::Reshape { formation: f }
+            }
+        };
+        self.log.push(ManeuverLog {
+            kind: kind.name(),
+            ..Default::default()
+        });
+        self.plan.push(Maneuver {
+            trigger: Trigger::At(t_s),
+            kind,
+        });
+        Ok(())
     }
 
     /// Every maneuver has run to the end of its reference.

@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use skein_config::scenario::{Landing, SensingSource, Start, VehicleModel, Yaw};
 use skein_config::Scenario;
 use skein_protocol::{
-    cmd_flags, vehicle_flags, CmdVel, ManeuverReport, MocapFrame, OperatorAction, Phase, Sensing,
+    cmd_flags, vehicle_flags, CmdVel, ManeuverReport, MocapFrame, OperatorAction, OperatorCmd, Phase, Sensing,
     SensingStatus, Summary, VehicleState, WorldState,
 };
 
@@ -53,6 +53,9 @@ pub struct World {
     final_positions: Option<Vec<[f64; 3]>>,
     end_reason: Option<String>,
     estop: bool,
+    /// `seq` of the last operator command taken in, and of the last one refused.
+    operator_seq: u64,
+    operator_refused: u64,
     late_steps: u64,
     gridlock: GridlockWatch,
     max_tilt: f64,
@@ -169,6 +172,8 @@ impl World {
             final_positions: None,
             end_reason: None,
             estop: false,
+            operator_seq: 0,
+            operator_refused: 0,
             late_steps: 0,
             max_tilt: 0.0,
             sensing_status: None,
@@ -306,11 +311,39 @@ impl World {
         true
     }
 
-    pub fn operator(&mut self, action: OperatorAction) {
+    /// An operator command from the bus: taken in (its `seq` goes into the world state, so
+    /// the sender knows it was heard), then carried out. A live maneuver the mission cannot
+    /// fly (a reshape to a formation it has no gains for) is refused, and the error says
+    /// why; the sender sees it in `maneuvers_started` not moving.
+    pub fn operator_cmd(&mut self, cmd: &OperatorCmd) -> Result<(), String> {
+        // The sender re-sends until it sees its seq here: a maneuver already taken in must
+        // not run twice.
+        if cmd.seq <= self.operator_seq && matches!(cmd.action, OperatorAction::Maneuver(_)) {
+            return Ok(());
+        }
+        self.operator_seq = self.operator_seq.max(cmd.seq);
+        let r = self.operator(cmd.action);
+        if r.is_err() {
+            self.operator_refused = cmd.seq;
+        }
+        r
+    }
+
+    pub fn operator(&mut self, action: OperatorAction) -> Result<(), String> {
         if self.phase == Phase::Done {
-            return;
+            return Ok(());
         }
         match action {
+            OperatorAction::Maneuver(m) => {
+                if self.phase != Phase::Formation {
+                    return Err(format!(
+                        "{} refused: the swarm is not in formation flight (phase {})",
+                        m.name(),
+                        self.phase.name()
+                    ));
+                }
+                return self.steering.push_live(&m, self.t_s());
+            }
             OperatorAction::Land => self.begin_landing("operator-land"),
             OperatorAction::EmergencyStop => {
                 self.estop = true;
@@ -324,6 +357,7 @@ impl World {
                 self.begin_landing("emergency-stop");
             }
         }
+        Ok(())
     }
 
     fn begin_landing(&mut self, reason: &str) {
@@ -559,6 +593,10 @@ impl World {
                     }
                 })
                 .collect(),
+            operator_seq: self.operator_seq,
+            operator_refused: self.operator_refused,
+            maneuvers_started: self.steering.started() as u32,
+            maneuvers_done: self.steering.done() as u32,
         }
     }
 
@@ -695,6 +733,7 @@ fn start_positions(start: &Start, n: usize, rng: &mut ChaCha8Rng) -> Result<Vec<
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use skein_protocol::LiveManeuver;
 
     /// A scenario from TOML text (the formation is the pyramid), in a scratch directory.
     pub(crate) fn scenario(name: &str, extra: &str) -> Scenario {
@@ -730,6 +769,37 @@ pub(crate) mod tests {
             w.advance();
         }
         panic!("never finished take-off");
+    }
+
+    #[test]
+    fn a_live_maneuver_is_taken_once_and_a_bad_one_is_refused() {
+        let mut w = World::new(scenario("live", "[vehicle]\nmodel='kinematic'\nmax_speed=0.5\nradius=0.1\n")).unwrap();
+        let op = |seq, m| OperatorCmd {
+            seq,
+            action: OperatorAction::Maneuver(m),
+        };
+        let turn = LiveManeuver::Rotate {
+            angle_deg: 30.0,
+            rate_deg_s: 10.0,
+        };
+        // Not in formation flight yet: refused, and the state says which command.
+        assert!(w.operator_cmd(&op(1, turn)).unwrap_err().contains("not in formation flight"));
+        assert_eq!((w.state().operator_seq, w.state().operator_refused), (1, 1));
+        take_off(&mut w);
+        w.operator_cmd(&op(2, turn)).unwrap();
+        // The sender re-sends until acknowledged: the same seq again is not a second turn.
+        w.operator_cmd(&op(2, turn)).unwrap();
+        let err = w.operator_cmd(&op(3, LiveManeuver::Reshape { formation: 1 })).unwrap_err();
+        assert!(err.contains("formations 0..0"), "{err}");
+        w.advance();
+        let st = w.state();
+        assert_eq!((st.operator_seq, st.operator_refused, st.maneuvers_started), (3, 3, 1));
+        for _ in 0..300 {
+            w.advance();
+        }
+        let st = w.state();
+        assert_eq!((st.maneuvers_started, st.maneuvers_done), (1, 1), "one 3 s turn, done");
+        assert_eq!(w.steering().log().len(), 1);
     }
 
     #[test]
@@ -797,7 +867,7 @@ pub(crate) mod tests {
         }
         let s = w.summary(0.0);
         assert!(s.max_tilt_deg > 3.0, "tilted: {}", s.max_tilt_deg);
-        w.operator(OperatorAction::Land);
+        w.operator(OperatorAction::Land).unwrap();
         for _ in 0..1000 {
             if w.done() {
                 break;

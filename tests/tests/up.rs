@@ -349,3 +349,86 @@ fn a_process_started_before_its_router_waits_for_it() {
     );
     let _ = zenoh::Wait::wait(obs.close());
 }
+
+/// The world row of `skein status --json`.
+fn world_row(rtd: &Path) -> serde_json::Value {
+    status_json(&["--window-s", "0.5"], rtd)["world"].clone()
+}
+
+fn centroid(w: &serde_json::Value) -> [f64; 3] {
+    let c = w["centroid"].as_array().unwrap();
+    [0, 1, 2].map(|k| c[k].as_f64().unwrap())
+}
+
+#[test]
+fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
+    let _g = heavy();
+    let dir = scratch("up-live");
+    let rtd = dir.join("rt");
+    let run = dir.join("run");
+    let scen = scenario(&dir);
+    let mut up = Up::start(
+        &[
+            scen.to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+            "--swarm",
+            "upm",
+        ],
+        &rtd,
+    );
+    up.wait_out("mission started", Duration::from_secs(60));
+    let converged = |w: &serde_json::Value| {
+        w["phase"] == "formation" && w["formation_error"].as_f64().is_some_and(|e| e < 0.01)
+    };
+    assert!(
+        wait_until(Duration::from_secs(90), || converged(&world_row(&rtd))),
+        "the pyramid never converged: {:#}",
+        world_row(&rtd)
+    );
+    let before = world_row(&rtd);
+    assert_eq!(before["maneuvers_started"], 0, "{before:#}");
+
+    // Refused before sending: the same checks the receivers make.
+    let o = skein_env(&["scale", "--factor", "0"], &rtd);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("factor 0 is not in [0.1, 10]"));
+    // Refused by the world: this mission has no formation 7.
+    let o = skein_env(&["reshape", "--to", "7"], &rtd);
+    assert!(!o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("the world refused the reshape"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    // Move it 1 m along x, live: the world takes it in, the formation follows, and holds.
+    let o = skein_env(&["move", "--by", "1,0,0", "--speed", "0.3"], &rtd);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("took it in"));
+    let mut after = serde_json::Value::Null;
+    assert!(
+        wait_until(Duration::from_secs(60), || {
+            after = world_row(&rtd);
+            after["maneuvers_done"] == 1 && converged(&after)
+        }),
+        "the move never finished: {after:#}"
+    );
+    let (b, a) = (centroid(&before), centroid(&after));
+    let moved = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    assert!(
+        (moved[0] - 1.0).abs() < 0.1 && moved[1].abs() < 0.1 && moved[2].abs() < 0.1,
+        "moved by {moved:?}"
+    );
+
+    let o = skein_env(&["land"], &rtd);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(up.finish(Duration::from_secs(30)).success());
+    let sum = read_json(&run.join("summary.json"));
+    let m = sum["maneuvers"].as_array().unwrap();
+    assert_eq!(m.len(), 1, "only the accepted maneuver ran: {sum:#}");
+    assert_eq!(m[0]["kind"], "translate");
+    assert!(m[0]["settle_s"].as_f64().is_some(), "{sum:#}");
+    assert!(m[0]["path_p99"].as_f64().unwrap() < 0.1, "followed the path: {sum:#}");
+    assert_eq!(sum["collisions"], 0);
+}

@@ -199,7 +199,9 @@ impl Flight {
             }
             Event::Operator(op) => {
                 tracing::info!(action = ?op.action, "operator command");
-                self.world.operator(op.action);
+                if let Err(e) = self.world.operator_cmd(&op) {
+                    tracing::warn!("operator command refused: {e}");
+                }
             }
             other => return Some(other),
         }
@@ -286,7 +288,7 @@ impl Flight {
                         Ok(None) => return Err(anyhow!("session closed")),
                         Err(_) => continue,
                     },
-                    _ = &mut shutdown => { self.world.operator(OperatorAction::Land); break; }
+                    _ = &mut shutdown => { let _ = self.world.operator(OperatorAction::Land); break; }
                 };
                 self.lockstep_event(ev, paced);
             }
@@ -332,7 +334,7 @@ impl Flight {
             let idle = Instant::now();
             let at = tokio::select! {
                 at = ticker.tick() => at,
-                _ = &mut shutdown => { self.world.operator(OperatorAction::Land); Instant::now() }
+                _ = &mut shutdown => { let _ = self.world.operator(OperatorAction::Land); Instant::now() }
             };
             self.timers.idle += idle.elapsed();
             let k = self.world.step;
