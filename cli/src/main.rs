@@ -108,7 +108,7 @@ fn main() -> ExitCode {
         Command::Status(a) => ops::status(a),
         Command::Land(a) => ops::act(a, skein_protocol::OperatorAction::Land),
         Command::Estop(a) => ops::act(a, skein_protocol::OperatorAction::EmergencyStop),
-        Command::Move(a) => ops::maneuver(&a.target, a.maneuver()),
+        Command::Move(a) => ops::move_by(a),
         Command::Turn(a) => ops::maneuver(
             &a.target,
             skein_protocol::LiveManeuver::Rotate {
@@ -123,7 +123,10 @@ fn main() -> ExitCode {
                 rate: a.rate,
             },
         ),
-        Command::Reshape(a) => ops::maneuver(&a.target, skein_protocol::LiveManeuver::Reshape { formation: a.to }),
+        Command::Reshape(a) => ops::maneuver(
+            &a.target,
+            skein_protocol::LiveManeuver::Reshape { formation: a.to },
+        ),
         Command::Images(a) => containers::images(a),
         Command::Compose(a) => containers::compose(a),
         Command::Router(a) => return skein_deploy::router::main(a),

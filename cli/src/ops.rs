@@ -58,7 +58,7 @@ pub struct MoveArgs {
     #[command(flatten)]
     pub target: TargetArgs,
     /// Displacement of the formation's centroid, world frame (m): X,Y,Z.
-    #[arg(long, required = true, value_delimiter = ',', num_args = 3, allow_negative_numbers = true)]
+    #[arg(long, required = true, value_delimiter = ',', allow_negative_numbers = true)]
     pub by: Vec<f64>,
     /// Speed along the way (m/s).
     #[arg(long, default_value_t = 0.2)]
@@ -102,13 +102,22 @@ pub struct ReshapeArgs {
     pub to: u32,
 }
 
-impl MoveArgs {
-    pub fn maneuver(&self) -> LiveManeuver {
+/// `skein move`: `--by` must be three numbers.
+pub fn move_by(a: MoveArgs) -> anyhow::Result<ExitCode> {
+    let [x, y, z] = a.by[..] else {
+        eprintln!(
+            "skein move: --by takes three numbers, X,Y,Z (m), got {}",
+            a.by.len()
+        );
+        return Ok(ExitCode::from(2));
+    };
+    maneuver(
+        &a.target,
         LiveManeuver::Translate {
-            by: [self.by[0], self.by[1], self.by[2]],
-            speed: self.speed,
-        }
-    }
+            by: [x, y, z],
+            speed: a.speed,
+        },
+    )
 }
 
 /// Send a live maneuver; the same checks the receivers make come first, so a bad value

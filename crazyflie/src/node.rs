@@ -275,6 +275,12 @@ impl BridgeNode {
                                 drops.malformed += 1;
                                 drops.note("operator message", &e);
                             }
+                            // Maneuvers are the sensing side's: they reach the vehicles
+                            // as the agents' commands.
+                            Ok(OperatorCmd {
+                                action: OperatorAction::Maneuver(_),
+                                ..
+                            }) => {}
                             Ok(op) => {
                                 let t = t_of(Instant::now());
                                 tracing::warn!(action = ?op.action, "operator");
@@ -288,6 +294,7 @@ impl BridgeNode {
                                             let _ = bcast_tx[r].send(bc);
                                             send(r, out);
                                         }
+                                        OperatorAction::Maneuver(_) => {}
                                     }
                                 }
                             }

@@ -225,8 +225,8 @@ pub async fn status(target: &Target, window: Duration) -> anyhow::Result<StatusR
             let n = ws.vehicles.len().max(1) as f64;
             let mut c = [0.0; 3];
             for v in &ws.vehicles {
-                for k in 0..3 {
-                    c[k] += v.pos[k] / n;
+                for (ck, pk) in c.iter_mut().zip(v.pos) {
+                    *ck += pk / n;
                 }
             }
             c
@@ -254,7 +254,10 @@ impl std::fmt::Display for StatusReport {
                 w.t_s,
                 w.formation_error * 100.0,
                 if w.maneuvers_started > 0 {
-                    format!(", maneuvers {} done of {} started", w.maneuvers_done, w.maneuvers_started)
+                    format!(
+                        ", maneuvers {} done of {} started",
+                        w.maneuvers_done, w.maneuvers_started
+                    )
                 } else {
                     String::new()
                 },

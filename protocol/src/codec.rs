@@ -190,7 +190,10 @@ impl Validate for OperatorCmd {
                 within("distance", d, 0.0, 100.0)?;
                 within("speed", speed, 1e-3, 5.0)
             }
-            LiveManeuver::Rotate { angle_deg, rate_deg_s } => {
+            LiveManeuver::Rotate {
+                angle_deg,
+                rate_deg_s,
+            } => {
                 within("angle_deg", angle_deg, -3600.0, 3600.0)?;
                 within("rate_deg_s", rate_deg_s, 1e-3, 360.0)
             }
@@ -333,7 +336,10 @@ mod tests {
                 angle_deg: -90.0,
                 rate_deg_s: 10.0,
             },
-            LiveManeuver::Scale { factor: 1.5, rate: 0.1 },
+            LiveManeuver::Scale {
+                factor: 1.5,
+                rate: 0.1,
+            },
             LiveManeuver::Reshape { formation: 2 },
         ] {
             let c = cmd(m);
@@ -368,7 +374,13 @@ mod tests {
                 },
                 "rotate rate_deg_s 0 is not in",
             ),
-            (LiveManeuver::Scale { factor: 0.0, rate: 0.1 }, "scale factor 0 is not in [0.1, 10]"),
+            (
+                LiveManeuver::Scale {
+                    factor: 0.0,
+                    rate: 0.1,
+                },
+                "scale factor 0 is not in [0.1, 10]",
+            ),
             (
                 LiveManeuver::Scale {
                     factor: 2.0,
@@ -376,7 +388,10 @@ mod tests {
                 },
                 "scale rate inf is not in",
             ),
-            (LiveManeuver::Reshape { formation: 5000 }, "reshape formation 5000"),
+            (
+                LiveManeuver::Reshape { formation: 5000 },
+                "reshape formation 5000",
+            ),
         ] {
             match decode::<OperatorCmd>(&encode(&cmd(m))) {
                 Err(DecodeError::Invalid(e)) => assert!(e.contains(why), "{e} (expected {why})"),

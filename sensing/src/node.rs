@@ -228,6 +228,12 @@ impl SensingNode {
                                 }
                             }
                             Ok(Some(Event::Tick(_))) => {}
+                            // An operator command while frames are awaited: take it in now.
+                            Ok(Some(Event::Operator(cmd))) => {
+                                if let Err(e) = svc.operator(&cmd) {
+                                    tracing::warn!("operator command refused: {e}");
+                                }
+                            }
                             Ok(None) => break,
                             Err(_) => {
                                 tracing::warn!(

@@ -172,7 +172,13 @@ impl Steering {
                 path: Path3::By(by),
                 speed,
             },
-            LiveManeuver::Rotate { angle_deg, rate_deg_s } => ManeuverKind::Rotate { angle_deg, rate_deg_s },
+            LiveManeuver::Rotate {
+                angle_deg,
+                rate_deg_s,
+            } => ManeuverKind::Rotate {
+                angle_deg,
+                rate_deg_s,
+            },
             LiveManeuver::Scale { factor, rate } => ManeuverKind::Scale { factor, rate },
             LiveManeuver::Reshape { formation } => {
                 let f = formation as usize;

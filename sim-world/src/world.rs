@@ -9,8 +9,8 @@ use rand_chacha::ChaCha8Rng;
 use skein_config::scenario::{Landing, SensingSource, Start, VehicleModel, Yaw};
 use skein_config::Scenario;
 use skein_protocol::{
-    cmd_flags, vehicle_flags, CmdVel, ManeuverReport, MocapFrame, OperatorAction, OperatorCmd, Phase, Sensing,
-    SensingStatus, Summary, VehicleState, WorldState,
+    cmd_flags, vehicle_flags, CmdVel, ManeuverReport, MocapFrame, OperatorAction, OperatorCmd, Phase,
+    Sensing, SensingStatus, Summary, VehicleState, WorldState,
 };
 
 use crate::disturbance::{downwash, CommandInstruments, WindField};
@@ -773,7 +773,11 @@ pub(crate) mod tests {
 
     #[test]
     fn a_live_maneuver_is_taken_once_and_a_bad_one_is_refused() {
-        let mut w = World::new(scenario("live", "[vehicle]\nmodel='kinematic'\nmax_speed=0.5\nradius=0.1\n")).unwrap();
+        let mut w = World::new(scenario(
+            "live",
+            "[vehicle]\nmodel='kinematic'\nmax_speed=0.5\nradius=0.1\n",
+        ))
+        .unwrap();
         let op = |seq, m| OperatorCmd {
             seq,
             action: OperatorAction::Maneuver(m),
@@ -783,22 +787,34 @@ pub(crate) mod tests {
             rate_deg_s: 10.0,
         };
         // Not in formation flight yet: refused, and the state says which command.
-        assert!(w.operator_cmd(&op(1, turn)).unwrap_err().contains("not in formation flight"));
+        assert!(w
+            .operator_cmd(&op(1, turn))
+            .unwrap_err()
+            .contains("not in formation flight"));
         assert_eq!((w.state().operator_seq, w.state().operator_refused), (1, 1));
         take_off(&mut w);
         w.operator_cmd(&op(2, turn)).unwrap();
         // The sender re-sends until acknowledged: the same seq again is not a second turn.
         w.operator_cmd(&op(2, turn)).unwrap();
-        let err = w.operator_cmd(&op(3, LiveManeuver::Reshape { formation: 1 })).unwrap_err();
+        let err = w
+            .operator_cmd(&op(3, LiveManeuver::Reshape { formation: 1 }))
+            .unwrap_err();
         assert!(err.contains("formations 0..0"), "{err}");
         w.advance();
         let st = w.state();
-        assert_eq!((st.operator_seq, st.operator_refused, st.maneuvers_started), (3, 3, 1));
+        assert_eq!(
+            (st.operator_seq, st.operator_refused, st.maneuvers_started),
+            (3, 3, 1)
+        );
         for _ in 0..300 {
             w.advance();
         }
         let st = w.state();
-        assert_eq!((st.maneuvers_started, st.maneuvers_done), (1, 1), "one 3 s turn, done");
+        assert_eq!(
+            (st.maneuvers_started, st.maneuvers_done),
+            (1, 1),
+            "one 3 s turn, done"
+        );
         assert_eq!(w.steering().log().len(), 1);
     }
 

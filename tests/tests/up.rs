@@ -352,7 +352,13 @@ fn a_process_started_before_its_router_waits_for_it() {
 
 /// The world row of `skein status --json`.
 fn world_row(rtd: &Path) -> serde_json::Value {
-    status_json(&["--window-s", "0.5"], rtd)["world"].clone()
+    let o = skein_env(&["status", "--json", "--window-s", "0.5"], rtd);
+    assert!(
+        o.status.success(),
+        "skein status failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["world"].clone()
 }
 
 fn centroid(w: &serde_json::Value) -> [f64; 3] {
@@ -429,6 +435,9 @@ fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
     assert_eq!(m.len(), 1, "only the accepted maneuver ran: {sum:#}");
     assert_eq!(m[0]["kind"], "translate");
     assert!(m[0]["settle_s"].as_f64().is_some(), "{sum:#}");
-    assert!(m[0]["path_p99"].as_f64().unwrap() < 0.1, "followed the path: {sum:#}");
+    assert!(
+        m[0]["path_p99"].as_f64().unwrap() < 0.1,
+        "followed the path: {sum:#}"
+    );
     assert_eq!(sum["collisions"], 0);
 }
