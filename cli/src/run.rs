@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::scenario::ClockMode;
 use skein_config::Scenario;
-use skein_deploy::{MissionSpec, ObserverOptions};
+use skein_deploy::{MissionSpec, ObserverOptions, Transport};
 use skein_protocol::Summary;
 use skein_studies::mission::{execute, resolve_gains};
 
@@ -54,9 +54,14 @@ pub struct LaunchArgs {
     /// Swarm name (key prefix skein/v1/<swarm>/).
     #[arg(long, default_value = "default")]
     pub swarm: String,
-    /// Router port on 127.0.0.1 (default: a free one).
+    /// Router port on 127.0.0.1 (default: a free one; TCP only).
     #[arg(long)]
     pub port: Option<u16>,
+    /// How the local processes reach the router: TCP on loopback, or a Unix socket in the
+    /// run directory (a short path under the runtime directory if that path is too long).
+    /// Same logins and ACL either way; `--tls` needs tcp.
+    #[arg(long, value_enum, env = skein_deploy::transport::TRANSPORT_ENV, default_value_t = Transport::Tcp)]
+    pub transport: Transport,
     /// Mutual TLS on the bus: a fresh CA, a certificate per process, and an ACL that
     /// names each process by login and certificate (in DIR/secrets/). Experimental: Zenoh
     /// 1.10.2's TLS link can abort the router under load (eclipse-zenoh/zenoh#2557).
@@ -138,6 +143,7 @@ pub fn main(a: RunArgs) -> anyhow::Result<ExitCode> {
     let mut spec = MissionSpec::new(scenario, gains, a.out.clone(), a.launch.swarm.clone());
     spec.port = a.launch.port;
     spec.tls = a.launch.tls;
+    spec.transport = Some(a.launch.transport);
     spec.clock = clock;
     spec.progress = a.progress;
     spec.restart_crashed = a.restart_crashed;
@@ -216,6 +222,7 @@ pub fn up(a: UpArgs) -> anyhow::Result<ExitCode> {
     spec.t0 = t0;
     spec.port = a.launch.port;
     spec.tls = a.launch.tls;
+    spec.transport = Some(a.launch.transport);
     spec.clock = Some(ClockMode::Realtime);
     spec.progress = !a.quiet;
     spec.restart_crashed = a.restart_crashed;

@@ -5,6 +5,7 @@
 //! - [`acl`]: per-process credentials and the router's access-control list.
 //! - [`router`]: the router process (`skein-router`).
 //! - [`tls`]: the swarm's CA and certificates for mutual TLS (`--tls`).
+//! - [`transport`]: TCP on loopback or a Unix socket between the processes and the router.
 //! - [`swarm`]: a running local swarm, member by member (restart, kill, stop).
 //! - [`mission`]: one local mission end to end (`skein run`, `skein up`, `skein demo`):
 //!   plan, start, then [`supervise`] (crashes, faults, Ctrl-C, CPU) until the world ends.
@@ -31,6 +32,7 @@ pub mod runinfo;
 pub mod supervise;
 pub mod swarm;
 pub mod tls;
+pub mod transport;
 
 pub use mission::{
     cpu_seconds, run_mission, run_mission_with_stand_in, CpuTimes, MissionOutcome, MissionSpec, StandIn,
@@ -38,3 +40,4 @@ pub use mission::{
 };
 pub use observer::ObserverOptions;
 pub use swarm::{Member, Swarm};
+pub use transport::Transport;

@@ -18,14 +18,18 @@ use crate::procs::{binary, free_port, ProcSpec};
 use crate::runinfo;
 use crate::supervise::{supervise, Supervised};
 use crate::swarm::{Member, Swarm, SwarmPlan};
+use crate::transport::{unix_socket_path, Listener, Transport, UnixSocket};
 
 pub struct MissionSpec {
     pub scenario: Scenario,
     pub gains_path: PathBuf,
     pub run_dir: PathBuf,
     pub swarm: String,
-    /// Router port on 127.0.0.1; a free one is picked when `None`.
+    /// Router port on 127.0.0.1; a free one is picked when `None` (TCP only).
     pub port: Option<u16>,
+    /// How the processes reach the router: TCP on loopback or a Unix socket in the run
+    /// directory ([`crate::transport`]). `None`: `SKEIN_TRANSPORT`, else TCP.
+    pub transport: Option<Transport>,
     /// Overrides the scenario's clock mode.
     pub clock: Option<ClockMode>,
     /// Print a progress line about once a second.
@@ -62,6 +66,7 @@ impl MissionSpec {
             run_dir,
             swarm,
             port: None,
+            transport: None,
             clock: None,
             progress: false,
             observer: ObserverOptions::default(),
@@ -241,10 +246,8 @@ pub fn plan(
         run_dir: spec.run_dir.clone(),
         router,
         // TLS runs over TCP: a plain connect says the router listens either way.
-        router_addr: endpoint
-            .strip_prefix("tcp/")
-            .or_else(|| endpoint.strip_prefix("tls/"))
-            .and_then(|a| a.parse().ok()),
+        // A Unix socket is probed the same way, on its path.
+        router_addr: Listener::of(endpoint),
         world,
         sensing,
         agents,
@@ -279,21 +282,32 @@ async fn launch(spec: MissionSpec, stand_in: Option<&StandIn>) -> anyhow::Result
     let n = spec.scenario.formation.n();
     let keys = Keys::new(&spec.swarm)?;
     std::fs::create_dir_all(&spec.run_dir).with_context(|| format!("creating {}", spec.run_dir.display()))?;
-    let port = match spec.port {
-        Some(p) => p,
-        None => free_port().context("finding a free port for the router")?,
+    let transport = match spec.transport {
+        Some(t) => t,
+        None => Transport::from_env()?,
     };
-    let (endpoint, secrets) = if spec.tls {
-        (format!("tls/127.0.0.1:{port}"), Secrets::generate(n).with_tls()?)
+    let (endpoint, socket) = router_endpoint(&spec, transport)?;
+    let secrets = if spec.tls {
+        Secrets::generate(n).with_tls()?
     } else {
-        (format!("tcp/127.0.0.1:{port}"), Secrets::generate(n))
+        Secrets::generate(n)
     };
     // Absolute: the configs name the TLS files by path, and children may run elsewhere.
     let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
     secrets.write(&sdir, &keys, &sdir.join(USERS_FILE))?;
-    let mut swarm = Swarm::start_router(plan(&spec, &endpoint, &secrets, stand_in)?).await?;
+    let mut swarm = match Swarm::start_router(plan(&spec, &endpoint, &secrets, stand_in)?).await {
+        Ok(s) => s,
+        Err(e) => {
+            // A socket in the run directory may be another launcher's (zenoh's lock file
+            // refused ours): leave it. A fallback name is this launcher's own.
+            socket.iter().filter(|s| s.fallback).for_each(UnixSocket::remove);
+            return Err(e);
+        }
+    };
     let result = fly(&spec, &keys, &endpoint, &secrets, &mut swarm).await;
     swarm.shutdown(Duration::from_secs(3)).await;
+    // A router that closed removed its socket; one that was killed (a fault, a crash) did not.
+    socket.iter().for_each(UnixSocket::remove);
     if spec.announce {
         runinfo::clear_current(&spec.run_dir);
     }
@@ -323,6 +337,39 @@ async fn launch(spec: MissionSpec, stand_in: Option<&StandIn>) -> anyhow::Result
         startup,
         restarts: swarm.restarts.iter().map(|(m, k)| (m.to_string(), *k)).collect(),
     })
+}
+
+/// The router's endpoint for `transport`, and for a Unix socket the socket (to remove
+/// when the mission is over). TLS runs over TCP only.
+fn router_endpoint(spec: &MissionSpec, transport: Transport) -> anyhow::Result<(String, Option<UnixSocket>)> {
+    match transport {
+        Transport::Tcp => {
+            let port = match spec.port {
+                Some(p) => p,
+                None => free_port().context("finding a free port for the router")?,
+            };
+            let proto = if spec.tls { "tls" } else { "tcp" };
+            Ok((format!("{proto}/127.0.0.1:{port}"), None))
+        }
+        Transport::Unix => {
+            if spec.tls {
+                bail!("--tls runs over TCP: it cannot be combined with --transport unix");
+            }
+            if spec.port.is_some() {
+                bail!("--port is for --transport tcp; a Unix socket has no port");
+            }
+            let socket = unix_socket_path(&spec.run_dir)?;
+            if socket.fallback {
+                tracing::info!(
+                    socket = %socket.path.display(),
+                    "the run directory's path is too long for a Unix socket: using a short path"
+                );
+            }
+            // A stale socket from an earlier run in the same directory (a killed router)
+            // is replaced; zenoh's lock file says whether a router still holds it.
+            Ok((socket.endpoint(), Some(socket)))
+        }
+    }
 }
 
 /// The bus side of a mission, once the router listens: the launcher's own session (with

@@ -4,7 +4,6 @@
 
 use std::collections::BTreeMap;
 use std::fmt;
-use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitStatus;
 use std::time::Duration;
@@ -12,6 +11,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 
 use crate::procs::{Proc, ProcSpec};
+use crate::transport::Listener;
 
 /// A member of the swarm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -40,9 +40,10 @@ pub struct SwarmPlan {
     /// Logs go here, one file per member.
     pub run_dir: PathBuf,
     pub router: ProcSpec,
-    /// Where the router accepts TCP connections, to wait for it before starting the
-    /// others (they would wait by themselves, but retrying costs up to a retry period).
-    pub router_addr: Option<SocketAddr>,
+    /// Where the router accepts connections (TCP or a Unix socket), to wait for it before
+    /// starting the others (they would wait by themselves, but retrying costs up to a
+    /// retry period).
+    pub router_addr: Option<Listener>,
     pub world: ProcSpec,
     /// The sensing service, when the scenario has one.
     pub sensing: Option<ProcSpec>,
@@ -139,12 +140,12 @@ impl Swarm {
 
     /// Wait (up to 10 s) until the router accepts connections; fail if it exits first.
     async fn router_ready(&mut self) -> anyhow::Result<()> {
-        let Some(addr) = self.plan.router_addr else {
+        let Some(addr) = self.plan.router_addr.clone() else {
             return Ok(());
         };
         let deadline = std::time::Instant::now() + Duration::from_secs(10);
         loop {
-            if tokio::net::TcpStream::connect(addr).await.is_ok() {
+            if addr.accepts().await {
                 return Ok(());
             }
             if !self.running(Member::Router) {

@@ -74,3 +74,73 @@ fn sparse_pyramid_converges() {
         "designed for the sparse graph: lambda {lambda}"
     );
 }
+
+/// `skein run --transport unix`: every process reaches the router over a Unix socket in
+/// the run directory, or, when that path is too long for a socket (108 bytes), over a
+/// short one elsewhere that is removed afterwards. Lock-step gives the same result bit
+/// for bit as over TCP.
+#[test]
+fn lockstep_over_a_unix_socket_matches_tcp_bit_for_bit() {
+    let _g = heavy();
+    let scenario = root().join("examples/pyramid/lockstep.toml");
+    let dir = scratch("pyramid-unix");
+    let fly = |out: &std::path::Path, transport: &str| -> serde_json::Value {
+        let o = skein(
+            &[
+                "run",
+                scenario.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--transport",
+                transport,
+            ],
+            Duration::from_secs(240),
+        );
+        assert!(
+            o.status.success(),
+            "skein run --transport {transport} failed\nstdout:\n{}\nstderr:\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        read_json(&out.join("summary.json"))
+    };
+    let connect = |out: &std::path::Path| -> String {
+        read_json(&out.join("swarm.json"))["connect"][0]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    };
+    let tcp = dir.join("tcp");
+    let st = fly(&tcp, "tcp");
+    assert_clean_convergence(&st);
+    assert!(connect(&tcp).starts_with("tcp/127.0.0.1:"), "{}", connect(&tcp));
+
+    let unix = dir.join("unix");
+    let su = fly(&unix, "unix");
+    assert_clean_convergence(&su);
+    let sock = std::path::absolute(unix.join("router.sock")).unwrap();
+    assert_eq!(connect(&unix), format!("unixsock-stream/{}", sock.display()));
+
+    // A run directory whose socket path would not fit in sun_path.
+    let long = dir.join("d".repeat(110));
+    let sl = fly(&long, "unix");
+    assert_clean_convergence(&sl);
+    let ep = connect(&long);
+    let path = ep
+        .strip_prefix("unixsock-stream/")
+        .unwrap_or_else(|| panic!("a unix endpoint: {ep}"));
+    assert!(path.len() <= 107, "{path}");
+    assert!(!std::path::Path::new(path).starts_with(&long), "{path}");
+    assert!(
+        !std::path::Path::new(path).exists(),
+        "the fallback socket {path} is removed after the mission"
+    );
+
+    for s in [&su, &sl] {
+        assert_eq!(
+            st["final_positions"], s["final_positions"],
+            "same result over both links"
+        );
+        assert_eq!(st["steps"], s["steps"]);
+    }
+}

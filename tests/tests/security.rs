@@ -3,6 +3,9 @@
 //!
 //! The test plays the five agents itself (real Zenoh sessions with each agent's own login),
 //! so the only thing that can move a vehicle is a command that got through the router.
+//!
+//! The login and ACL tests run twice: over TCP on loopback and over a Unix socket
+//! (`skein run --transport unix`), with the same secrets, router config and ACL.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -11,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use skein_bus::{zenoh, BusArgs, Credentials};
 use skein_deploy::acl::{Role, Secrets, USERS_FILE};
+use skein_deploy::transport::{unix_socket_path, Transport};
 use skein_protocol::{decode, encode, CmdVel, Keys, Measurement, Sensing};
 use skein_tests::*;
 use zenoh::Wait;
@@ -23,15 +27,34 @@ fn rt() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
-/// A router with a fresh ACL for `n` agents of `swarm`, on a free port.
-fn router(dir: &Path, swarm: &str, n: usize) -> (KillOnDrop, String, Secrets) {
+/// A router with a fresh ACL for `n` agents of `swarm`, on a free port or on a Unix socket
+/// in `dir` (the launcher's choice of path), listening on that endpoint only.
+fn router(dir: &Path, swarm: &str, n: usize, transport: Transport) -> (KillOnDrop, String, Secrets) {
     let secrets = Secrets::generate(n);
     let sdir = dir.join("secrets");
     secrets
         .write(&sdir, &Keys::new(swarm).unwrap(), &sdir.join(USERS_FILE))
         .unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (endpoint, socket) = match transport {
+        Transport::Tcp => (format!("tcp/127.0.0.1:{}", free_port()), None),
+        Transport::Unix => {
+            let s = unix_socket_path(dir).unwrap();
+            (s.endpoint(), Some(s.path))
+        }
+    };
     let proc = spawn_router(&endpoint, &sdir, &dir.join("router.log"));
+    if let Some(path) = socket {
+        // The router made its socket: every session below goes through it (it listens on
+        // nothing else).
+        assert!(
+            wait_until(Duration::from_secs(10), || {
+                std::os::unix::net::UnixStream::connect(&path).is_ok()
+            }),
+            "the router listens on {}: {}",
+            path.display(),
+            std::fs::read_to_string(dir.join("router.log")).unwrap_or_default()
+        );
+    }
     (proc, endpoint, secrets)
 }
 
@@ -44,8 +67,17 @@ fn bus(endpoint: &str, swarm: &str, creds: Option<Credentials>, timeout_s: f64) 
 
 #[test]
 fn the_router_refuses_sessions_without_valid_credentials() {
-    let dir = scratch("sec-login");
-    let (_router, ep, secrets) = router(&dir, "sec", 5);
+    refuses_sessions_without_valid_credentials("sec-login", Transport::Tcp);
+}
+
+#[test]
+fn over_a_unix_socket_the_router_refuses_sessions_without_valid_credentials() {
+    refuses_sessions_without_valid_credentials("sec-login-unix", Transport::Unix);
+}
+
+fn refuses_sessions_without_valid_credentials(name: &str, transport: Transport) {
+    let dir = scratch(name);
+    let (_router, ep, secrets) = router(&dir, "sec", 5, transport);
     let rt = rt();
     // Positive control first: a valid login connects (this also waits for the router).
     let ok = rt.block_on(bus(&ep, "sec", Some(secrets.credentials(Role::Agent(2))), 10.0).open());
@@ -97,11 +129,21 @@ fn scenario(dir: &Path) -> PathBuf {
 /// to inject measurements too. None of it gets through; agent 3's own key works.
 #[test]
 fn an_agent_cannot_command_sense_or_read_for_another() {
+    cannot_command_sense_or_read_for_another("sec-acl", Transport::Tcp);
+}
+
+/// The same attacks, the same ACL, every session (the world's too) over a Unix socket.
+#[test]
+fn over_a_unix_socket_an_agent_cannot_command_sense_or_read_for_another() {
+    cannot_command_sense_or_read_for_another("sec-acl-unix", Transport::Unix);
+}
+
+fn cannot_command_sense_or_read_for_another(name: &str, transport: Transport) {
     let _g = heavy();
-    let dir = scratch("sec-acl");
+    let dir = scratch(name);
     let swarm = "sec";
     let keys = Keys::new(swarm).unwrap();
-    let (_router, ep, secrets) = router(&dir, swarm, 5);
+    let (_router, ep, secrets) = router(&dir, swarm, 5, transport);
     let rt = rt();
     let open = |role: Role| {
         rt.block_on(bus(&ep, swarm, Some(secrets.credentials(role)), 10.0).open())
