@@ -334,12 +334,19 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// Log to stderr, filtered by `RUST_LOG` (else `default`). Colours only on a terminal, so
-/// the launcher's per-process log files stay plain text.
+/// Zenoh 1.10.2's Unix-socket link warns on every client connection that the client's
+/// socket has no path ("Can not create a new UnixSocketStream link bound to ..."): a
+/// connecting socket is unbound, which is normal, and zenoh names the link with a UUID
+/// instead. Without `RUST_LOG`, that module logs errors only; a failed connection is
+/// still reported, by [`BusError::Open`].
+const QUIET_UNIXSOCK: &str = "zenoh_link_unixsock_stream=error";
+
+/// Log to stderr, filtered by `RUST_LOG` (else `default`, with [`QUIET_UNIXSOCK`]).
+/// Colours only on a terminal, so the launcher's per-process log files stay plain text.
 pub fn init_logging(default: &str) {
     use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(format!("{default},{QUIET_UNIXSOCK}")));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

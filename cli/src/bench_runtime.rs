@@ -40,7 +40,7 @@ use skein_agent::intake::{Accepted, Intake};
 use skein_config::scenario::ClockMode;
 use skein_config::{AgentGains, Formation, NeighborGain, Scenario};
 use skein_deploy::procs::{binary, free_port, Proc};
-use skein_deploy::{run_mission, MissionSpec};
+use skein_deploy::{run_mission, MissionSpec, Transport};
 use skein_designer::DesignOptions;
 use skein_protocol::{CmdVel, Keys, Measurement, Sensing};
 
@@ -71,6 +71,11 @@ pub struct BenchArgs {
     /// Simulated (= wall) seconds of the real-time mission (default 20).
     #[arg(long)]
     pub realtime_s: Option<f64>,
+    /// Links between the processes and the router, each measured side by side in this run
+    /// (round trips and every mission, interleaved), with the ratios to the first one. The
+    /// first one also gives the single-transport figures and targets (default tcp,unix).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub transports: Option<Vec<Transport>>,
 }
 
 const SWARM: &str = "bench";
@@ -124,16 +129,50 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()?;
 
+    let transports = a
+        .transports
+        .clone()
+        .unwrap_or_else(|| vec![Transport::Tcp, Transport::Unix]);
+    if transports.is_empty() {
+        bail!("--transports needs at least one of tcp, unix");
+    }
+    if transports
+        .iter()
+        .enumerate()
+        .any(|(i, t)| transports[..i].contains(t))
+    {
+        bail!("--transports lists a transport twice: {transports:?}");
+    }
+    let primary = transports[0];
+    let several = transports.len() > 1;
+    // "tcp  " in front of every line when several transports run side by side.
+    let tag = |t: Transport| {
+        if several {
+            format!("[{:<4}] ", t.name())
+        } else {
+            String::new()
+        }
+    };
+
     println!("skein bench: load average {load_before} (2-core machines are noisy; compare ratios)");
-    // 1-3: round trips and footprint, through one router.
-    let (zenoh_rtt, agent_rtt, bare, agent) = rt.block_on(wire(&dir, samples))?;
-    println!(
-        "  round trip  zenoh p50 {:7.1} us p99 {:7.1} us | agent p50 {:7.1} us p99 {:7.1} us",
-        f(&zenoh_rtt, "p50_us"),
-        f(&zenoh_rtt, "p99_us"),
-        f(&agent_rtt, "p50_us"),
-        f(&agent_rtt, "p99_us")
-    );
+    // 1-3: round trips and footprint, through one router, for every transport.
+    let mut runs: Vec<TransportRun> = Vec::new();
+    for &t in &transports {
+        let w = rt.block_on(wire(&dir, samples, t, t == primary))?;
+        println!(
+            "  {}round trip  zenoh p50 {:7.1} us p99 {:7.1} us | agent p50 {:7.1} us p99 {:7.1} us",
+            tag(t),
+            f(&w.zenoh_rtt, "p50_us"),
+            f(&w.zenoh_rtt, "p99_us"),
+            f(&w.agent_rtt, "p50_us"),
+            f(&w.agent_rtt, "p99_us")
+        );
+        runs.push(TransportRun::new(t, w));
+    }
+    let (bare, agent) = runs[0]
+        .wire
+        .idle
+        .expect("the first transport measures the footprint");
     println!(
         "  idle        bare client {:5.1} MB {:2} threads | agent {:5.1} MB {:2} threads",
         bare.rss_mb, bare.threads, agent.rss_mb, agent.threads
@@ -150,101 +189,152 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
             f(c, "total_us")
         );
     }
-    // 5: lock-step.
-    let mut lockstep = Vec::new();
+    // 5: lock-step. Every transport flies each size before the next size, so a change in
+    // the machine's load hits them alike.
     for &n in &lock_ns {
-        let t = rt.block_on(mission(
-            &dir,
-            n,
-            ClockMode::Lockstep,
-            LOCKSTEP_HZ,
-            lock_s,
-            Agents::Real,
-            knn,
-        ))?;
-        println!(
-            "  lock-step   N={n:3}: {:7.1} steps/s  RTF {:6.2} at {LOCKSTEP_HZ} Hz  ({} steps, world per step: sense {:.0} us, publish {:.0} us, collect {:.0} us, advance {:.0} us)",
-            f(&t, "steps_per_s"),
-            f(&t, "real_time_factor"),
-            t["steps"],
-            f(&t["phase_us"], "sense"),
-            f(&t["phase_us"], "publish"),
-            f(&t["phase_us"], "collect"),
-            f(&t["phase_us"], "advance"),
-        );
-        println!(
-            "              CPU per step: {} per agent, world {}, router {}",
-            us(&t["cpu"], "agent_us_per_step"),
-            us(&t["cpu"], "world_us_per_step"),
-            us(&t["cpu"], "router_us_per_step"),
-        );
-        lockstep.push((n, t));
+        for r in runs.iter_mut() {
+            let tr = r.transport;
+            let t = rt.block_on(mission(
+                &dir,
+                n,
+                ClockMode::Lockstep,
+                LOCKSTEP_HZ,
+                lock_s,
+                Variant {
+                    agents: Agents::Real,
+                    knn,
+                    transport: tr,
+                },
+            ))?;
+            println!(
+                "  {}lock-step   N={n:3}: {:7.1} steps/s  RTF {:6.2} at {LOCKSTEP_HZ} Hz  ({} steps, world per step: sense {:.0} us, publish {:.0} us, collect {:.0} us, advance {:.0} us)",
+                tag(tr),
+                f(&t, "steps_per_s"),
+                f(&t, "real_time_factor"),
+                t["steps"],
+                f(&t["phase_us"], "sense"),
+                f(&t["phase_us"], "publish"),
+                f(&t["phase_us"], "collect"),
+                f(&t["phase_us"], "advance"),
+            );
+            println!(
+                "              CPU per step: {} per agent, world {}, router {}",
+                us(&t["cpu"], "agent_us_per_step"),
+                us(&t["cpu"], "world_us_per_step"),
+                us(&t["cpu"], "router_us_per_step"),
+            );
+            r.lockstep.push((n, t));
+        }
     }
     // 6: real time.
-    let realtime = rt.block_on(mission(
-        &dir,
-        rt_n,
-        ClockMode::Realtime,
-        REALTIME_HZ,
-        rt_s,
-        Agents::Real,
-        knn,
-    ))?;
-    let late = &realtime["lateness"];
-    println!(
-        "  real time   N={rt_n:3} at {REALTIME_HZ} Hz: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {} (of {} agent-steps), skipped ticks {}",
-        f(late, "p50_ms"),
-        f(late, "p99_ms"),
-        f(late, "max_ms"),
-        late["missed_steps"],
-        realtime["steps"].as_u64().unwrap_or(0) * rt_n as u64,
-        late["skipped_ticks"]
-    );
-    println!(
-        "              wake-up p99 {:.2} ms, fan-out done p99 {:.2} ms after the tick; CPU per step: {} per agent, world {}, router {}",
-        f(late, "wake_p99_ms"),
-        f(late, "fanout_done_p99_ms"),
-        us(&realtime["cpu"], "agent_us_per_step"),
-        us(&realtime["cpu"], "world_us_per_step"),
-        us(&realtime["cpu"], "router_us_per_step"),
-    );
+    for r in runs.iter_mut() {
+        let tr = r.transport;
+        let realtime = rt.block_on(mission(
+            &dir,
+            rt_n,
+            ClockMode::Realtime,
+            REALTIME_HZ,
+            rt_s,
+            Variant {
+                agents: Agents::Real,
+                knn,
+                transport: tr,
+            },
+        ))?;
+        let late = &realtime["lateness"];
+        println!(
+            "  {}real time   N={rt_n:3} at {REALTIME_HZ} Hz: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {} (of {} agent-steps), skipped ticks {}",
+            tag(tr),
+            f(late, "p50_ms"),
+            f(late, "p99_ms"),
+            f(late, "max_ms"),
+            late["missed_steps"],
+            realtime["steps"].as_u64().unwrap_or(0) * rt_n as u64,
+            late["skipped_ticks"]
+        );
+        println!(
+            "              wake-up p99 {:.2} ms, fan-out done p99 {:.2} ms after the tick; CPU per step: {} per agent, world {}, router {}",
+            f(late, "wake_p99_ms"),
+            f(late, "fanout_done_p99_ms"),
+            us(&realtime["cpu"], "agent_us_per_step"),
+            us(&realtime["cpu"], "world_us_per_step"),
+            us(&realtime["cpu"], "router_us_per_step"),
+        );
+        r.realtime = realtime;
+    }
     // 7: the floor. The largest lock-step and the real-time mission again, with every agent
     // replaced by a bare Zenoh client that only answers: what the bus alone costs here.
     let floor_n = lock_ns.iter().copied().max().unwrap_or(rt_n);
-    let floor_lock = rt.block_on(mission(
-        &dir,
-        floor_n,
-        ClockMode::Lockstep,
-        LOCKSTEP_HZ,
-        lock_s,
-        Agents::Reflex,
-        knn,
-    ))?;
-    println!(
-        "  floor       N={floor_n:3} lock-step with bare reflex clients: RTF {:6.2}, CPU per step {} per client, world {}, router {}",
-        f(&floor_lock, "real_time_factor"),
-        us(&floor_lock["cpu"], "agent_us_per_step"),
-        us(&floor_lock["cpu"], "world_us_per_step"),
-        us(&floor_lock["cpu"], "router_us_per_step"),
-    );
-    let floor_rt = rt.block_on(mission(
-        &dir,
-        rt_n,
-        ClockMode::Realtime,
-        REALTIME_HZ,
-        rt_s,
-        Agents::Reflex,
-        knn,
-    ))?;
+    for r in runs.iter_mut() {
+        let tr = r.transport;
+        let floor_lock = rt.block_on(mission(
+            &dir,
+            floor_n,
+            ClockMode::Lockstep,
+            LOCKSTEP_HZ,
+            lock_s,
+            Variant {
+                agents: Agents::Reflex,
+                knn,
+                transport: tr,
+            },
+        ))?;
+        println!(
+            "  {}floor       N={floor_n:3} lock-step with bare reflex clients: RTF {:6.2}, CPU per step {} per client, world {}, router {}",
+            tag(tr),
+            f(&floor_lock, "real_time_factor"),
+            us(&floor_lock["cpu"], "agent_us_per_step"),
+            us(&floor_lock["cpu"], "world_us_per_step"),
+            us(&floor_lock["cpu"], "router_us_per_step"),
+        );
+        r.floor_lockstep = floor_lock;
+    }
+    for r in runs.iter_mut() {
+        let tr = r.transport;
+        let floor_rt = rt.block_on(mission(
+            &dir,
+            rt_n,
+            ClockMode::Realtime,
+            REALTIME_HZ,
+            rt_s,
+            Variant {
+                agents: Agents::Reflex,
+                knn,
+                transport: tr,
+            },
+        ))?;
+        let floor_late = &floor_rt["lateness"];
+        println!(
+            "  {}floor       N={rt_n:3} real time with bare reflex clients: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {}, CPU per step {} per client",
+            tag(tr),
+            f(floor_late, "p50_ms"),
+            f(floor_late, "p99_ms"),
+            f(floor_late, "max_ms"),
+            floor_late["missed_steps"],
+            us(&floor_rt["cpu"], "agent_us_per_step"),
+        );
+        r.floor_realtime = floor_rt;
+    }
+    // Side by side: every other transport against the first, mission by mission.
+    let side_by_side = if several {
+        let table = compare_transports(&runs, floor_n, rt_n);
+        print_comparison(&table, &runs);
+        Some(table)
+    } else {
+        None
+    };
+    let TransportRun {
+        wire: Wire {
+            zenoh_rtt, agent_rtt, ..
+        },
+        lockstep,
+        realtime,
+        floor_lockstep: floor_lock,
+        floor_realtime: floor_rt,
+        ..
+    } = runs[0].clone();
+    let late = &realtime["lateness"];
     let floor_late = &floor_rt["lateness"];
-    println!(
-        "  floor       N={rt_n:3} real time with bare reflex clients: lateness p50 {:.2} ms p99 {:.2} ms max {:.2} ms, missed steps {}, CPU per step {} per client",
-        f(floor_late, "p50_ms"),
-        f(floor_late, "p99_ms"),
-        f(floor_late, "max_ms"),
-        floor_late["missed_steps"],
-        us(&floor_rt["cpu"], "agent_us_per_step"),
-    );
     let load_after = loadavg();
 
     let rtf: serde_json::Map<String, Value> = lockstep
@@ -286,7 +376,7 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
             if t.met { "met" } else { "missed" }
         );
     }
-    let report = json!({
+    let mut report = json!({
         "targets": targets.iter().map(|t| json!({"target": t.target, "value": t.value, "met": t.met})).collect::<Vec<_>>(),
         "date_unix_s": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
         "quick": a.quick,
@@ -329,6 +419,14 @@ pub fn main(a: BenchArgs) -> anyhow::Result<ExitCode> {
         "floor_realtime": floor_rt,
         "bench_wall_s": started.elapsed().as_secs_f64(),
     });
+    // The transports, side by side (the keys above are the first transport's).
+    report["transport"] = json!(primary.name());
+    report["transports"] = Value::Object(
+        runs.iter()
+            .map(|r| (r.transport.name().to_owned(), r.json()))
+            .collect(),
+    );
+    report["transport_comparison"] = json!(side_by_side);
     if let Some(p) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(p)?;
     }
@@ -463,14 +561,205 @@ fn pyramid_gains(dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(p)
 }
 
-/// Round trips and idle footprints, through a router in this process.
-async fn wire(dir: &Path, samples: usize) -> anyhow::Result<(Value, Value, Footprint, Footprint)> {
-    let wdir = dir.join("wire");
+/// What [`wire`] measures over one transport.
+#[derive(Clone)]
+struct Wire {
+    zenoh_rtt: Value,
+    agent_rtt: Value,
+    /// Idle footprints (bare client, agent), when asked for.
+    idle: Option<(Footprint, Footprint)>,
+}
+
+/// Everything one transport measured in this run.
+#[derive(Clone)]
+struct TransportRun {
+    transport: Transport,
+    wire: Wire,
+    lockstep: Vec<(usize, Value)>,
+    realtime: Value,
+    floor_lockstep: Value,
+    floor_realtime: Value,
+}
+
+impl TransportRun {
+    fn new(transport: Transport, wire: Wire) -> TransportRun {
+        TransportRun {
+            transport,
+            wire,
+            lockstep: Vec::new(),
+            realtime: Value::Null,
+            floor_lockstep: Value::Null,
+            floor_realtime: Value::Null,
+        }
+    }
+
+    fn json(&self) -> Value {
+        json!({
+            "zenoh_rtt": self.wire.zenoh_rtt,
+            "agent_rtt": self.wire.agent_rtt,
+            "lockstep": self.lockstep.iter().map(|(n, t)| (n.to_string(), t.clone())).collect::<serde_json::Map<_, _>>(),
+            "realtime": self.realtime,
+            "floor_lockstep": self.floor_lockstep,
+            "floor_realtime": self.floor_realtime,
+        })
+    }
+
+    /// The missions, labelled, with their agent count, in the order they are compared.
+    fn missions(&self, floor_n: usize, rt_n: usize) -> Vec<(String, usize, &Value)> {
+        let mut v: Vec<(String, usize, &Value)> = self
+            .lockstep
+            .iter()
+            .map(|(n, t)| (format!("lock-step N={n}"), *n, t))
+            .collect();
+        v.push((format!("real time N={rt_n}"), rt_n, &self.realtime));
+        v.push((
+            format!("floor lock-step N={floor_n}"),
+            floor_n,
+            &self.floor_lockstep,
+        ));
+        v.push((format!("floor real time N={rt_n}"), rt_n, &self.floor_realtime));
+        v
+    }
+}
+
+/// CPU per message of a mission: the router's, the world's and every client's CPU per
+/// step over the 2N messages of a step (N measurements out, N commands back, each
+/// through the router), in microseconds.
+fn cpu_per_message(t: &Value, n: usize) -> Option<f64> {
+    let c = &t["cpu"];
+    let (r, w, a) = (
+        c["router_us_per_step"].as_f64()?,
+        c["world_us_per_step"].as_f64()?,
+        c["agent_us_per_step"].as_f64()?,
+    );
+    Some((r + w + a * n as f64) / (2 * n) as f64)
+}
+
+/// Every transport's figures next to the first one's, mission by mission, with the ratio
+/// (other / first) and the bare zenoh round trip each transport had in this run.
+fn compare_transports(runs: &[TransportRun], floor_n: usize, rt_n: usize) -> Value {
+    let names: Vec<&str> = runs.iter().map(|r| r.transport.name()).collect();
+    let row = |measure: &str, unit: &str, values: Vec<Option<f64>>| -> Value {
+        let base = values[0];
+        let mut v = json!({ "measure": measure, "unit": unit });
+        for (name, x) in names.iter().zip(&values) {
+            v[*name] = json!(x);
+        }
+        for (name, x) in names.iter().zip(&values).skip(1) {
+            let r = match (base, x) {
+                (Some(b), Some(x)) if b > 0.0 => Some(x / b),
+                _ => None,
+            };
+            v[format!("ratio_{name}")] = json!(r);
+        }
+        v
+    };
+    let rtt =
+        |key: &str| -> Vec<Option<f64>> { runs.iter().map(|r| r.wire.zenoh_rtt[key].as_f64()).collect() };
+    let mut missions = Vec::new();
+    let per_transport: Vec<Vec<(String, usize, &Value)>> =
+        runs.iter().map(|r| r.missions(floor_n, rt_n)).collect();
+    for (i, (label, n, t0)) in per_transport[0].iter().enumerate() {
+        let all: Vec<&Value> = per_transport.iter().map(|m| m[i].2).collect();
+        let get = |f: &dyn Fn(&Value) -> Option<f64>| all.iter().map(|t| f(t)).collect::<Vec<_>>();
+        let cpu = |key: &'static str| move |t: &Value| t["cpu"][key].as_f64();
+        let mut rows = vec![
+            row(
+                "router+world+clients CPU per message",
+                "us",
+                get(&|t| cpu_per_message(t, *n)),
+            ),
+            row("router CPU per step", "us", get(&cpu("router_us_per_step"))),
+            row("world CPU per step", "us", get(&cpu("world_us_per_step"))),
+            row("CPU per step per client", "us", get(&cpu("agent_us_per_step"))),
+        ];
+        if t0["lateness"].is_object() {
+            let late = |key: &'static str| move |t: &Value| t["lateness"][key].as_f64();
+            rows.push(row("lateness p50", "ms", get(&late("p50_ms"))));
+            rows.push(row("lateness p99", "ms", get(&late("p99_ms"))));
+            rows.push(row("missed steps", "", get(&late("missed_steps"))));
+        } else {
+            rows.push(row(
+                "real-time factor",
+                "x",
+                get(&|t| t["real_time_factor"].as_f64()),
+            ));
+        }
+        missions.push(json!({ "mission": label, "agents": n, "rows": rows }));
+    }
+    json!({
+        "transports": names,
+        "zenoh_rtt_p50_us": row("zenoh round trip p50", "us", rtt("p50_us")),
+        "zenoh_rtt_p99_us": row("zenoh round trip p99", "us", rtt("p99_us")),
+        "missions": missions,
+    })
+}
+
+/// The side-by-side table, on stdout.
+fn print_comparison(table: &Value, runs: &[TransportRun]) {
+    let names: Vec<&str> = runs.iter().map(|r| r.transport.name()).collect();
+    let others = &names[1..];
+    let cell = |v: &Value, unit: &str| match v.as_f64() {
+        Some(x) if unit == "x" => format!("{x:.2}"),
+        Some(x) if unit == "ms" => format!("{x:.2} ms"),
+        Some(x) if unit == "us" => format!("{x:.0} us"),
+        Some(x) => format!("{x:.0}"),
+        None => "n/a".into(),
+    };
+    let ratio = |v: &Value| v.as_f64().map_or("n/a".to_owned(), |x| format!("{x:.2}x"));
+    let line = |label: &str, r: &Value| {
+        let unit = r["unit"].as_str().unwrap_or("");
+        let mut l = format!("    {label:<24} {:<38}", r["measure"].as_str().unwrap_or(""));
+        for n in &names {
+            l += &format!(" {:>11}", cell(&r[*n], unit));
+        }
+        for n in others {
+            l += &format!(" {:>7}", ratio(&r[format!("ratio_{n}")]));
+        }
+        println!("{l}");
+    };
+    println!(
+        "  transports side by side (ratio = {} / {}; the bare zenoh round trip of this run on top):",
+        others.join(", "),
+        names[0]
+    );
+    let mut head = format!("    {:<24} {:<38}", "mission", "measure");
+    for n in &names {
+        head += &format!(" {n:>11}");
+    }
+    for n in others {
+        head += &format!(" {:>7}", format!("{n}/{}", names[0]));
+    }
+    println!("{head}");
+    line("wire", &table["zenoh_rtt_p50_us"]);
+    line("", &table["zenoh_rtt_p99_us"]);
+    for m in table["missions"].as_array().into_iter().flatten() {
+        let label = m["mission"].as_str().unwrap_or("");
+        for (i, r) in m["rows"].as_array().into_iter().flatten().enumerate() {
+            line(if i == 0 { label } else { "" }, r);
+        }
+    }
+}
+
+/// Round trips (and with `idle` the idle footprints), through a router in this process
+/// listening on `transport`.
+async fn wire(dir: &Path, samples: usize, transport: Transport, idle: bool) -> anyhow::Result<Wire> {
+    let wdir = dir.join(match transport {
+        Transport::Tcp => "wire".to_owned(),
+        t => format!("wire-{}", t.name()),
+    });
     std::fs::create_dir_all(&wdir)?;
     let gains = pyramid_gains(&wdir)?;
     let echo_bin = binary("skein-echo")?;
     let agent_bin = binary("skein-agent")?;
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let socket = match transport {
+        Transport::Tcp => None,
+        Transport::Unix => Some(skein_deploy::transport::unix_socket_path(&wdir)?),
+    };
+    let endpoint = match &socket {
+        None => format!("tcp/127.0.0.1:{}", free_port()?),
+        Some(s) => s.endpoint(),
+    };
     let router = skein_bus::open_router(std::slice::from_ref(&endpoint), None).await?;
     let keys = Keys::new(SWARM)?;
     let bus = |mut v: Vec<String>| {
@@ -545,6 +834,15 @@ async fn wire(dir: &Path, samples: usize) -> anyhow::Result<(Value, Value, Footp
     }
     let zenoh_rtt = rtt_stats(z_ns, z_lost);
     let agent_rtt = rtt_stats(a_ns, a_lost);
+    if !idle {
+        let _ = router.close().await;
+        socket.iter().for_each(|s| s.remove());
+        return Ok(Wire {
+            zenoh_rtt,
+            agent_rtt,
+            idle: None,
+        });
+    }
 
     // Idle footprints: both connected, nothing flowing (the agent's stale watchdog runs).
     let mut idle = Proc::spawn("idle", &echo_bin, &bus(vec![s("idle")]), &[], &wdir)?;
@@ -568,7 +866,12 @@ async fn wire(dir: &Path, samples: usize) -> anyhow::Result<(Value, Value, Footp
     idle.stop(Duration::from_secs(3)).await;
     agent.stop(Duration::from_secs(3)).await;
     let _ = router.close().await;
-    Ok((zenoh_rtt, agent_rtt, bare, ag))
+    socket.iter().for_each(|s| s.remove());
+    Ok(Wire {
+        zenoh_rtt,
+        agent_rtt,
+        idle: Some((bare, ag)),
+    })
 }
 
 /// Rounds of (echo, agent) round-trip runs.
@@ -722,6 +1025,17 @@ enum Agents {
     Reflex,
 }
 
+/// What a mission flies, besides its size and clock.
+#[derive(Clone, Copy)]
+struct Variant {
+    /// Who answers the measurements.
+    agents: Agents,
+    /// A K-nearest-neighbour graph instead of the complete graph.
+    knn: Option<usize>,
+    /// The link between the processes and the router.
+    transport: Transport,
+}
+
 /// One mission with `n` agent processes; returns the world's `timing.json`.
 async fn mission(
     dir: &Path,
@@ -729,11 +1043,22 @@ async fn mission(
     clock: ClockMode,
     rate_hz: f64,
     duration_s: f64,
-    agents: Agents,
-    knn: Option<usize>,
+    variant: Variant,
 ) -> anyhow::Result<Value> {
+    let Variant {
+        agents,
+        knn,
+        transport,
+    } = variant;
     let graph = knn.map_or(String::new(), |k| format!("-knn{k}"));
-    let suffix = format!("{graph}{}", if agents == Agents::Reflex { "-reflex" } else { "" });
+    let link = match transport {
+        Transport::Tcp => String::new(),
+        t => format!("-{}", t.name()),
+    };
+    let suffix = format!(
+        "{graph}{}{link}",
+        if agents == Agents::Reflex { "-reflex" } else { "" }
+    );
     let name = match clock {
         ClockMode::Lockstep => format!("lockstep-n{n}{suffix}"),
         ClockMode::Realtime => format!("realtime-n{n}{suffix}"),
@@ -797,6 +1122,7 @@ async fn mission(
     let scenario = Scenario::load(&scenario_path).map_err(|e| anyhow!("{e}"))?;
     let mut spec = MissionSpec::new(scenario, gains, mdir.clone(), SWARM.to_owned());
     spec.clock = Some(clock);
+    spec.transport = Some(transport);
     // A benchmark measures the swarm, not the recorder (its cost: BENCHMARKS.md).
     spec.observer = skein_deploy::ObserverOptions::off();
     let cpu_before = skein_deploy::cpu_seconds("self").unwrap_or(0.0);

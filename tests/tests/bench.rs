@@ -1,7 +1,7 @@
 //! `skein bench --quick` runs end to end (router, echo and ping processes, an agent, two
 //! small lock-step missions, one real-time mission and the two floor missions with bare
-//! stand-in clients) and writes JSON with every key the
-//! issue asks for, all finite.
+//! stand-in clients), over TCP and over a Unix socket side by side, and writes JSON with
+//! every key the issue asks for, all finite.
 
 use std::time::Duration;
 
@@ -89,6 +89,34 @@ fn quick_bench_writes_every_key() {
         assert!(
             c["total_us"].as_f64().is_some_and(|x| x.is_finite() && x > 0.0),
             "{c}"
+        );
+    }
+    // Both transports ran side by side (TCP first, so the keys above are TCP's), each with
+    // its own round trip and missions, and the comparison has every mission with ratios.
+    assert_eq!(v["transport"], "tcp");
+    for t in ["tcp", "unix"] {
+        let r = &v["transports"][t];
+        assert!(
+            r["zenoh_rtt"]["p50_us"].as_f64().is_some_and(|x| x > 0.0),
+            "{t}: {r:#}"
+        );
+        assert!(
+            r["floor_realtime"]["steps"].as_u64().unwrap_or(0) > 10,
+            "{t}: {r:#}"
+        );
+    }
+    let cmp = &v["transport_comparison"];
+    let ratio = cmp["zenoh_rtt_p50_us"]["ratio_unix"].as_f64();
+    assert!(ratio.is_some_and(|x| x.is_finite() && x > 0.0), "{cmp:#}");
+    let missions = cmp["missions"].as_array().expect("missions compared");
+    // Lock-step N = 3 and 5, real time, the two floors.
+    assert_eq!(missions.len(), 5, "{cmp:#}");
+    for m in missions {
+        let rows = m["rows"].as_array().unwrap();
+        assert!(
+            rows.iter()
+                .any(|r| r["ratio_unix"].as_f64().is_some_and(f64::is_finite)),
+            "{m:#}"
         );
     }
 }
