@@ -2,55 +2,9 @@
 
 use nalgebra::DMatrix;
 use skein_config::Formation;
-use skein_designer::{design, Design, DesignError, DesignOptions, Method, Normalisation, Switching};
-
-const PYRAMID: [[f64; 3]; 5] = [
-    [-0.5, 0.0, 0.0],
-    [-0.5, -1.0, 0.0],
-    [0.5, -1.0, 0.0],
-    [0.5, 0.0, 0.0],
-    [0.0, -0.5, 1.0],
-];
-
-/// Tiny deterministic generator (no dev-dependency needed): uniform in [-1, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-    fn points(&mut self, n: usize) -> Vec<[f64; 3]> {
-        (0..n)
-            .map(|_| [2.0 * self.next(), 2.0 * self.next(), self.next()])
-            .collect()
-    }
-}
-
-fn hexagon() -> Vec<[f64; 3]> {
-    (0..6)
-        .map(|k| {
-            let t = std::f64::consts::PI / 3.0 * k as f64;
-            [t.cos(), t.sin(), 0.0]
-        })
-        .collect()
-}
-
-fn opts(normalisation: Normalisation, method: Method) -> DesignOptions {
-    DesignOptions {
-        normalisation,
-        method,
-        ..DesignOptions::default()
-    }
-}
-
-fn run(f: &Formation, o: &DesignOptions) -> Design {
-    let d = design(f, o).unwrap_or_else(|e| panic!("{}: {e}", f.name));
-    eprintln!("{}\n", d.report);
-    d
-}
+mod common;
+use common::{hexagon, opts, run, Lcg, PYRAMID};
+use skein_designer::{design, DesignError, DesignOptions, Method, Normalisation, Switching};
 
 /// The authors' N (interleaved), as in the reference code.
 fn kernel(points: &[[f64; 3]], planar: bool) -> DMatrix<f64> {

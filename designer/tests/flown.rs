@@ -2,20 +2,14 @@
 //! lambda_min(Q^T A Q) with ||A||_2 <= 10, then Ar = -A / max|A_kl|) against the closed
 //! form on complete graphs, the flown pyramid numbers, and `max-entry` on sparse graphs.
 
+mod common;
+use common::{hexagon, opts, run, PYRAMID};
 use nalgebra::DMatrix;
 use skein_config::Formation;
 use skein_designer::{
     complete_graph_gains, design, Design, DesignError, DesignOptions, Method, Normalisation, Switching,
     FLOWN_NORM_BOUND,
 };
-
-const PYRAMID: [[f64; 3]; 5] = [
-    [-0.5, 0.0, 0.0],
-    [-0.5, -1.0, 0.0],
-    [0.5, -1.0, 0.0],
-    [0.5, 0.0, 0.0],
-    [0.0, -0.5, 1.0],
-];
 
 /// examples/stacked/cube.toml
 const CUBE: [[f64; 3]; 8] = [
@@ -38,29 +32,6 @@ const PRISM: [[f64; 3]; 6] = [
     [0.4, 0.6928, -0.5],
     [0.4, -0.6928, -0.5],
 ];
-
-fn hexagon() -> Vec<[f64; 3]> {
-    (0..6)
-        .map(|k| {
-            let t = std::f64::consts::PI / 3.0 * k as f64;
-            [t.cos(), t.sin(), 0.0]
-        })
-        .collect()
-}
-
-fn with(normalisation: Normalisation, method: Method) -> DesignOptions {
-    DesignOptions {
-        normalisation,
-        method,
-        ..DesignOptions::default()
-    }
-}
-
-fn run(f: &Formation, o: &DesignOptions) -> Design {
-    let d = design(f, o).unwrap_or_else(|e| panic!("{}: {e}", f.name));
-    eprintln!("{}\n", d.report);
-    d
-}
 
 /// Orthogonal projector onto the design's kernel, from its own complete-graph closed form
 /// in trace normalisation (tests/design.rs checks that one against the authors' N).
@@ -87,7 +58,7 @@ fn flown_on_complete_graphs_is_the_closed_form() {
         let ip = i_minus_p(&f);
         let want = -&ip / ip.amax();
         for method in [Method::Auto, Method::Split, Method::Monolithic] {
-            let d = run(&f, &with(Normalisation::Flown, method));
+            let d = run(&f, &opts(Normalisation::Flown, method));
             let diff = (&d.matrix - &want).amax();
             eprintln!("{} {method}: max |Ar - closed form| = {diff:.1e}", f.name);
             assert!(diff < 1e-7, "{} {method}: {diff:e}", f.name);
@@ -100,11 +71,11 @@ fn flown_on_complete_graphs_is_the_closed_form() {
             );
             assert_eq!(d.gains.normalisation, "flown");
         }
-        let (g, _) = complete_graph_gains(&f, &with(Normalisation::Flown, Method::Auto)).unwrap();
-        let d = run(&f, &with(Normalisation::Flown, Method::Split));
+        let (g, _) = complete_graph_gains(&f, &opts(Normalisation::Flown, Method::Auto)).unwrap();
+        let d = run(&f, &opts(Normalisation::Flown, Method::Split));
         assert!((g.lambda_min - d.gains.lambda_min).abs() < 1e-7);
         // ... and max-entry agrees with it here, on complete graphs only.
-        let m = run(&f, &with(Normalisation::MaxEntry, Method::Split));
+        let m = run(&f, &opts(Normalisation::MaxEntry, Method::Split));
         assert!((&m.matrix - &d.matrix).amax() < 1e-7, "{}", f.name);
     }
 }
@@ -123,7 +94,7 @@ fn flown_preset_on_the_pyramid_gives_kd_1_25_and_k_d_0_375() {
     assert!((d.gains.k_d - 0.375).abs() < 1e-7, "k_d = {}", d.gains.k_d);
     assert_eq!(d.gains.normalisation, "flown");
     // The default scale gain with the same normalisation: 0.2 Kd.
-    let d2 = run(&f, &with(Normalisation::Flown, Method::Auto));
+    let d2 = run(&f, &opts(Normalisation::Flown, Method::Auto));
     assert!((d2.gains.k_d - 0.25).abs() < 1e-7);
 }
 
@@ -141,9 +112,9 @@ fn sparse_cases() -> Vec<Formation> {
 #[test]
 fn flown_differs_from_max_entry_on_sparse_graphs_and_is_optimal() {
     for f in sparse_cases() {
-        let flown = run(&f, &with(Normalisation::Flown, Method::Split));
-        let mono = run(&f, &with(Normalisation::Flown, Method::Monolithic));
-        let me = run(&f, &with(Normalisation::MaxEntry, Method::Split));
+        let flown = run(&f, &opts(Normalisation::Flown, Method::Split));
+        let mono = run(&f, &opts(Normalisation::Flown, Method::Monolithic));
+        let me = run(&f, &opts(Normalisation::MaxEntry, Method::Split));
         // The flown optimum, as the SDP saw it (before the max-entry step).
         let s = flown.report.rescaled_by.unwrap();
         let t_flown = flown.report.measured.lambda_min * s;
@@ -182,7 +153,7 @@ fn flown_differs_from_max_entry_on_sparse_graphs_and_is_optimal() {
 fn flown_needs_clarabel() {
     let f = Formation::complete("pyramid", PYRAMID.to_vec()).unwrap();
     let cases = [
-        (with(Normalisation::Flown, Method::Ipm), "method ipm"),
+        (opts(Normalisation::Flown, Method::Ipm), "method ipm"),
         (
             DesignOptions {
                 switching: Switching::SingleEdgeDropout,

@@ -4,37 +4,14 @@
 
 use std::time::Instant;
 
+mod common;
+use common::{Lcg, PYRAMID};
 use skein_config::Formation;
 use skein_designer::rigidity::{check_formation, Verdict, MAX_AGENTS};
 use skein_designer::{design, DesignOptions};
 
-const PYRAMID: [[f64; 3]; 5] = [
-    [-0.5, 0.0, 0.0],
-    [-0.5, -1.0, 0.0],
-    [0.5, -1.0, 0.0],
-    [0.5, 0.0, 0.0],
-    [0.0, -0.5, 1.0],
-];
-
 const CERTIFIED: &str =
     "universally rigid (certified: PSD stress of rank n-d-1, edge directions not on a conic)";
-
-/// Uniform in [-1, 1) (the same generator as tests/design.rs).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-    fn points(&mut self, n: usize) -> Vec<[f64; 3]> {
-        (0..n)
-            .map(|_| [2.0 * self.next(), 2.0 * self.next(), self.next()])
-            .collect()
-    }
-}
 
 fn report(f: &Formation) -> skein_designer::Rigidity {
     let r = check_formation(f).unwrap_or_else(|e| panic!("{}: {e}", f.name));

@@ -30,5 +30,17 @@ pub fn plot_run(dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>
             dir.display()
         );
     }
-    plots::render(&rec, dir)
+    let mut files = plots::render(&rec, dir)?;
+    // With maneuvers, the world wrote their trace next to the recording.
+    let csv = dir.join("maneuvers.csv");
+    if csv.is_file() {
+        match std::fs::read_to_string(&csv)
+            .map_err(anyhow::Error::from)
+            .and_then(|t| plots::render_maneuvers(&t, dir))
+        {
+            Ok(p) => files.push(p),
+            Err(e) => tracing::warn!("{}: no maneuver plot: {e:#}", csv.display()),
+        }
+    }
+    Ok(files)
 }

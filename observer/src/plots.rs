@@ -366,10 +366,195 @@ where
     Ok(())
 }
 
+/// The file [`render_maneuvers`] writes into `plots/`.
+pub const MANEUVERS_FILE: &str = "maneuvers_top.png";
+
+/// One row of `maneuvers.csv` (sim-world's outputs): the vehicles' centroid, and the
+/// commanded centroid while a maneuver placed it.
+struct ManeuverRow {
+    maneuver: Option<u32>,
+    reference: Option<(f64, f64)>,
+    centroid: (f64, f64),
+}
+
+fn parse_maneuvers(csv: &str) -> anyhow::Result<Vec<ManeuverRow>> {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| anyhow!("maneuvers.csv has no column `{name}`"))
+    };
+    let (m, rx, ry, x, y) = (
+        col("maneuver")?,
+        col("ref_x")?,
+        col("ref_y")?,
+        col("x")?,
+        col("y")?,
+    );
+    let mut rows = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |i: usize| -> anyhow::Result<Option<f64>> {
+            match f.get(i).map(|s| s.trim()) {
+                None | Some("") => Ok(None),
+                Some(s) => s
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .map(Some)
+                    .ok_or_else(|| anyhow!("maneuvers.csv line {}: `{s}` is not a number", k + 2)),
+            }
+        };
+        let (Some(cx), Some(cy)) = (num(x)?, num(y)?) else {
+            anyhow::bail!("maneuvers.csv line {}: no centroid", k + 2);
+        };
+        rows.push(ManeuverRow {
+            maneuver: num(m)?.map(|v| v as u32),
+            reference: num(rx)?.zip(num(ry)?),
+            centroid: (cx, cy),
+        });
+    }
+    if rows.is_empty() {
+        anyhow::bail!("maneuvers.csv holds no samples");
+    }
+    Ok(rows)
+}
+
+/// Top view of a run's maneuvers from its `maneuvers.csv`: the commanded centroid (the
+/// operator's reference, dashed) against the vehicles' centroid, with each maneuver's start
+/// marked. Written to `dir/plots/maneuvers_top.png`.
+pub fn render_maneuvers(csv: &str, dir: &Path) -> anyhow::Result<PathBuf> {
+    let rows = parse_maneuvers(csv)?;
+    let out = dir.join(PLOTS_DIR);
+    std::fs::create_dir_all(&out).map_err(|e| anyhow!("creating {}: {e}", out.display()))?;
+    let path = out.join(MANEUVERS_FILE);
+    draw_maneuvers(&rows, &path, fonts()).map_err(|e| anyhow!("drawing {}: {e}", path.display()))?;
+    Ok(path)
+}
+
+fn draw_maneuvers(rows: &[ManeuverRow], path: &Path, text: bool) -> DrawResult {
+    let pts = rows
+        .iter()
+        .flat_map(|r| std::iter::once(r.centroid).chain(r.reference));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    let span = (x1 - x0).max(y1 - y0).max(0.5) * 1.15;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let root = BitMapBackend::new(path, (860, 860)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut b = ChartBuilder::on(&root);
+    b.margin(16).x_label_area_size(48).y_label_area_size(64);
+    if let Some((c, f)) = caption(text)("Maneuvers, top view: commanded vs flown centroid") {
+        b.caption(c, f);
+    }
+    let mut chart =
+        b.build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, cy - span / 2.0..cy + span / 2.0)?;
+    mesh(&mut chart, text, "x (m)", "y (m)")?;
+    let flown = BLUE.mix(0.9);
+    chart
+        .draw_series(LineSeries::new(
+            rows.iter().map(|r| r.centroid),
+            flown.stroke_width(2),
+        ))?
+        .label("vehicles' centroid")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], flown.stroke_width(2)));
+    // The reference exists only while a maneuver placed it: draw each stretch alone.
+    let commanded = RED.mix(0.8);
+    let mut stretch: Vec<(f64, f64)> = Vec::new();
+    let mut labelled = false;
+    for r in rows.iter().map(|r| r.reference).chain(std::iter::once(None)) {
+        match r {
+            Some(p) => stretch.push(p),
+            None if !stretch.is_empty() => {
+                let dashes: Vec<Vec<(f64, f64)>> = stretch.chunks(6).step_by(2).map(|c| c.to_vec()).collect();
+                let s = chart.draw_series(
+                    dashes
+                        .into_iter()
+                        .map(|d| PathElement::new(d, commanded.stroke_width(3))),
+                )?;
+                if !labelled {
+                    s.label("commanded centroid").legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 10, y)], commanded.stroke_width(3))
+                    });
+                    labelled = true;
+                }
+                stretch.clear();
+            }
+            None => {}
+        }
+    }
+    let mut last: Option<u32> = None;
+    for r in rows {
+        if r.maneuver.is_some() && r.maneuver != last {
+            chart.draw_series(std::iter::once(TriangleMarker::new(
+                r.centroid,
+                9,
+                BLACK.filled(),
+            )))?;
+        }
+        last = r.maneuver;
+    }
+    if text {
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+            .label("a maneuver starts")
+            .legend(|(x, y)| TriangleMarker::new((x + 12, y), 6, BLACK.filled()));
+    }
+    legend(&mut chart, text)?;
+    root.present()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use skein_protocol::VehicleState;
+
+    #[test]
+    fn the_maneuver_plot_draws_the_commanded_and_flown_centroids() {
+        // The header sim-world writes; the reference only while a maneuver placed it.
+        let mut csv = String::from(
+            "t_s,maneuver,formation,scale,ref_x,ref_y,ref_z,ref_yaw_deg,x,y,z,formation_error\n",
+        );
+        for k in 0..100 {
+            let t = k as f64 * 0.1;
+            let (m, r) = if (20..80).contains(&k) {
+                let x = (t - 2.0) * 0.2;
+                ("0".to_owned(), format!("{x:.5},0.00000,1.00000"))
+            } else {
+                (String::new(), ",,".to_owned())
+            };
+            let x = ((t - 2.2) * 0.2).clamp(0.0, 1.2);
+            csv.push_str(&format!(
+                "{t:.3},{m},0,1.00000,{r},,{x:.5},0.01000,1.00000,0.001\n"
+            ));
+        }
+        let dir = std::env::temp_dir().join(format!("skein-maneuver-plot-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let p = render_maneuvers(&csv, &dir).unwrap();
+        assert_eq!(p, dir.join(PLOTS_DIR).join(MANEUVERS_FILE));
+        let png = std::fs::read(&p).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        let rows = parse_maneuvers(&csv).unwrap();
+        assert_eq!(rows.iter().filter(|r| r.reference.is_some()).count(), 60);
+        assert_eq!(rows[20].maneuver, Some(0));
+        // A broken file says where.
+        let bad = csv.replace("0.01000", "nan");
+        let e = render_maneuvers(&bad, &dir).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("not a number"), "{e}");
+        assert!(render_maneuvers("t_s,x\n", &dir)
+            .unwrap_err()
+            .to_string()
+            .contains("no column"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     fn fake() -> Recording {
         let mut states = Vec::new();

@@ -130,24 +130,31 @@ fn alive_ids(status: &serde_json::Value) -> Vec<u64> {
         .collect()
 }
 
-#[test]
-fn up_then_status_then_land() {
-    let _g = heavy();
-    let dir = scratch("up-land");
+/// `skein up` of [`scenario`] in scratch directory `name` as swarm `swarm`, once its mission
+/// started; with its runtime and run directories.
+fn started(name: &str, swarm: &str) -> (Up, PathBuf, PathBuf) {
+    let dir = scratch(name);
     let rtd = dir.join("rt");
     let run = dir.join("run");
     let scen = scenario(&dir);
-    let mut up = Up::start(
+    let up = Up::start(
         &[
             scen.to_str().unwrap(),
             "--out",
             run.to_str().unwrap(),
             "--swarm",
-            "upl",
+            swarm,
         ],
         &rtd,
     );
     up.wait_out("mission started", Duration::from_secs(60));
+    (up, rtd, run)
+}
+
+#[test]
+fn up_then_status_then_land() {
+    let _g = heavy();
+    let (mut up, rtd, run) = started("up-land", "upl");
 
     // No arguments: `skein status` finds the swarm `skein up` started.
     let s = status_json(&[], &rtd);
@@ -369,21 +376,7 @@ fn centroid(w: &serde_json::Value) -> [f64; 3] {
 #[test]
 fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
     let _g = heavy();
-    let dir = scratch("up-live");
-    let rtd = dir.join("rt");
-    let run = dir.join("run");
-    let scen = scenario(&dir);
-    let mut up = Up::start(
-        &[
-            scen.to_str().unwrap(),
-            "--out",
-            run.to_str().unwrap(),
-            "--swarm",
-            "upm",
-        ],
-        &rtd,
-    );
-    up.wait_out("mission started", Duration::from_secs(60));
+    let (mut up, rtd, run) = started("up-live", "upm");
     let converged = |w: &serde_json::Value| {
         w["phase"] == "formation" && w["formation_error"].as_f64().is_some_and(|e| e < 0.01)
     };
