@@ -6,7 +6,7 @@
 //!
 //! ```text
 //! Waiting --(every vehicle of the radio tracked, commanded, charged)--> TakingOff
-//! TakingOff --(take-off time over, at height)--> Flying <--> Holding
+//! TakingOff --(take-off time over, at height, every body the mocap sees off the ground)--> Flying <--> Holding
 //! any airborne phase --(envelope, operator, link loss)--> Landing --> Landed
 //! any phase --(envelope or operator e-stop)--> Stopped
 //! ```
@@ -227,7 +227,17 @@ pub struct RadioCore {
     pub pose_broadcasts: u64,
     /// Poses that could not be packed (non-finite, out of range) or had no yaw.
     pub bad_poses: u64,
+    /// The latest mocap frame showed every body it tracks above `airborne_z`. Radios (and
+    /// their bridges) take off on their own; an agent handed its vehicle while another
+    /// vehicle is still on the ground would be pulled down towards it by the formation law,
+    /// so a vehicle at height waits for the whole swarm (what the simulated world does by
+    /// starting formation flight once all are up).
+    swarm_up: bool,
 }
+
+/// How long a vehicle at take-off height waits for the rest of the swarm to leave the
+/// ground before it lands (`TakeOffFailed`).
+pub const SWARM_WAIT_S: f64 = 30.0;
 
 impl RadioCore {
     pub fn new(specs: Vec<VehicleSpec>, limits: Limits, flight: Flight) -> Result<RadioCore, CoreError> {
@@ -289,6 +299,7 @@ impl RadioCore {
             mocap_frames: 0,
             pose_broadcasts: 0,
             bad_poses: 0,
+            swarm_up: false,
         })
     }
 
@@ -349,6 +360,12 @@ impl RadioCore {
     /// external-pose broadcasts for them (bodies of other radios are not ours to send).
     pub fn on_mocap(&mut self, f: &MocapFrame, t: f64) -> Vec<Packet> {
         self.mocap_frames += 1;
+        let ground = self.flight.airborne_z;
+        self.swarm_up = f
+            .bodies
+            .iter()
+            .filter(|b| !b.occluded)
+            .all(|b| b.position[2].is_finite() && b.position[2] > ground);
         let mut poses = Vec::with_capacity(self.vehicles.len());
         for v in &mut self.vehicles {
             let Some(b) = f.bodies.iter().find(|b| b.name == v.spec.body) else {
@@ -504,6 +521,7 @@ impl RadioCore {
             }
             return out;
         }
+        let swarm_up = self.swarm_up;
         for v in &mut self.vehicles {
             let airborne = v.airborne(&flight);
             let agent = v.spec.agent;
@@ -520,7 +538,7 @@ impl RadioCore {
                             let at_height = v.pose.is_some_and(|p| {
                                 (p.pos[2] - flight.takeoff_height).abs() <= flight.takeoff_tolerance_m
                             });
-                            if elapsed >= flight.takeoff_duration_s && at_height {
+                            if elapsed >= flight.takeoff_duration_s && at_height && swarm_up {
                                 // Handed to the agent: from now on its commands feed the
                                 // watchdog, starting with a clean clock.
                                 let mut fresh =
@@ -537,7 +555,12 @@ impl RadioCore {
                                 if let Some(c) = stream(v) {
                                     out.push((agent, c));
                                 }
-                            } else if elapsed > flight.takeoff_duration_s + flight.takeoff_timeout_s {
+                            } else if (!at_height
+                                && elapsed > flight.takeoff_duration_s + flight.takeoff_timeout_s)
+                                || elapsed > flight.takeoff_duration_s + SWARM_WAIT_S
+                            {
+                                // Did not reach its height, or the swarm never got off the
+                                // ground: land rather than hover on.
                                 land(v, Reason::TakeOffFailed, t, &flight, &mut out);
                             }
                         }
@@ -825,6 +848,62 @@ mod tests {
             assert_eq!(bytes(&pk[0]), bytes(&packets::hl_takeoff(0.7, 2.0)));
         }
         assert_eq!(core.phase(1), Some(RadioPhase::TakingOff));
+    }
+
+    #[test]
+    fn vehicles_at_height_wait_for_every_body_the_mocap_sees_before_the_hand_over() {
+        // Two vehicles on this radio; the mocap also sees cf3, another radio's vehicle.
+        let mut core = RadioCore::new(specs(2), Limits::default(), Flight::default()).unwrap();
+        for i in 0..2 {
+            core.on_battery(i, 4.1, 0.0);
+            assert!(core.link_up(i, 0.0).is_empty());
+        }
+        let frame = |ours: f64, theirs: f64| {
+            let mut f = frame_at(3, ours, &[0.0; 3]);
+            f.bodies[2].position[2] = theirs;
+            f
+        };
+        let mut t = 0.0;
+        let mut step = |core: &mut RadioCore, f: &MocapFrame, t: &mut f64| {
+            *t += 0.01;
+            core.on_mocap(f, *t);
+            for a in 0..2 {
+                core.on_command(&cmd(a, [0.0; 3], 0), *t).unwrap();
+            }
+            core.tick(*t)
+        };
+        assert_eq!(step(&mut core, &frame(0.0, 0.0), &mut t).len(), 2, "take-off");
+        // Ours at height for 10 s while cf3 is still on the ground: no hand-over, no landing.
+        while t < 10.0 {
+            step(&mut core, &frame(0.7, 0.0), &mut t);
+            assert_eq!(core.phase(0), Some(RadioPhase::TakingOff), "at {t}");
+        }
+        // cf3 takes off: the hand-over follows at once.
+        step(&mut core, &frame(0.7, 0.7), &mut t);
+        assert_eq!(core.phase(0), Some(RadioPhase::Flying));
+        assert_eq!(core.phase(1), Some(RadioPhase::Flying));
+    }
+
+    #[test]
+    fn a_swarm_that_never_gets_off_the_ground_is_landed() {
+        let mut core = RadioCore::new(specs(1), Limits::default(), Flight::default()).unwrap();
+        core.on_battery(0, 4.1, 0.0);
+        assert!(core.link_up(0, 0.0).is_empty());
+        let mut f = frame_at(2, 0.0, &[0.0; 2]);
+        let mut t = 0.0;
+        let mut landed_at = None;
+        while t < 40.0 && landed_at.is_none() {
+            t += 0.01;
+            core.on_mocap(&f, t);
+            core.on_command(&cmd(0, [0.0; 3], 0), t).unwrap();
+            core.tick(t);
+            f.bodies[0].position[2] = 0.7;
+            if core.phase(0) == Some(RadioPhase::Landing) {
+                landed_at = Some(t);
+            }
+        }
+        let at = landed_at.expect("landed");
+        assert!(at > SWARM_WAIT_S && at < SWARM_WAIT_S + 3.0, "landed at {at}");
     }
 
     #[test]

@@ -587,6 +587,7 @@ mod tests {
                 operator_seq: 0,
                 operator_refused: 0,
                 maneuvers_done: 0,
+                commanded: vec![],
                 maneuvers_started: 0,
             });
         }

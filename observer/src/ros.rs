@@ -550,11 +550,17 @@ pub fn markers_of(f: &Frame, at_ns: u64) -> (MarkerArray, MarkerArray) {
     }
     let mut formation = vec![];
     for e in &f.ghost.entities {
+        // The desired formation's ghost keeps its name; the commanded one has its own.
+        let ns = if e.id == "commanded" {
+            "commanded"
+        } else {
+            "formation"
+        };
         if !e.spheres.is_empty() {
             let d = e.spheres[0].size.as_ref().map(|s| s.x).unwrap_or(0.1);
             let mut m = Marker::new(
                 stamp,
-                "formation",
+                ns,
                 0,
                 marker::SPHERE_LIST,
                 d,
@@ -569,7 +575,7 @@ pub fn markers_of(f: &Frame, at_ns: u64) -> (MarkerArray, MarkerArray) {
             formation.push(m);
         }
         for (i, l) in e.lines.iter().enumerate() {
-            formation.push(line_marker(stamp, "formation", i as i32 + 1, l));
+            formation.push(line_marker(stamp, ns, i as i32 + 1, l));
         }
     }
     (MarkerArray { markers: graph }, MarkerArray { markers: formation })

@@ -101,7 +101,12 @@ pub struct SceneState {
     sensed: BTreeMap<u32, (Vec<u32>, u64)>,
     /// Agent -> (latest command, wall time it arrived).
     commands: BTreeMap<u32, (CmdVel, u64)>,
+    /// The commanded formation's centroid so far (maneuvers): the path the operator asked for.
+    commanded_path: Vec<[f64; 3]>,
 }
+
+/// Longest commanded path kept for the view (points 1 cm apart or more).
+const MAX_PATH: usize = 20_000;
 
 impl SceneState {
     pub fn new(mission: MissionInfo) -> SceneState {
@@ -109,6 +114,7 @@ impl SceneState {
             mission,
             sensed: BTreeMap::new(),
             commands: BTreeMap::new(),
+            commanded_path: Vec::new(),
         }
     }
 
@@ -122,7 +128,7 @@ impl SceneState {
     }
 
     /// The scene for world state `ws`, received at `now_ns` (wall clock, also the stamp).
-    pub fn frame(&self, ws: &WorldState, now_ns: u64) -> Frame {
+    pub fn frame(&mut self, ws: &WorldState, now_ns: u64) -> Frame {
         let stamp = Some(timestamp(now_ns));
         let by_id: BTreeMap<u32, &VehicleState> = ws.vehicles.iter().map(|v| (v.id, v)).collect();
         let r = self.mission.vehicle_radius_m;
@@ -310,6 +316,42 @@ impl SceneState {
             frame_id: WORLD_FRAME.to_owned(),
             poses: ws.vehicles.iter().map(|v| pose(v.pos, yaw_quat(v.yaw))).collect(),
         };
+        // Maneuvers: the commanded formation where the operator wants it now (orange), and
+        // the path its centroid has been commanded along.
+        let mut targets = vec![ghost];
+        if !ws.commanded.is_empty() {
+            let n = ws.commanded.len() as f64;
+            let c = ws.commanded.iter().fold([0.0; 3], |a, p| {
+                [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]
+            });
+            if self.commanded_path.last().is_none_or(|l| dist(l, &c) >= 0.01)
+                && self.commanded_path.len() < MAX_PATH
+            {
+                self.commanded_path.push(c);
+            }
+            let mut commanded = entity("commanded");
+            let orange = rgba(1.0, 0.55, 0.1, 0.45);
+            for p in &ws.commanded {
+                commanded.spheres.push(SpherePrimitive {
+                    pose: Some(pose(*p, yaw_quat(0.0))),
+                    size: Some(Vector3 {
+                        x: 2.0 * r,
+                        y: 2.0 * r,
+                        z: 2.0 * r,
+                    }),
+                    color: Some(orange),
+                });
+            }
+            let mut segments = Vec::new();
+            for w in self.commanded_path.windows(2) {
+                segments.push(point(w[0]));
+                segments.push(point(w[1]));
+            }
+            commanded
+                .lines
+                .push(line_list(segments, 0.008, rgba(1.0, 0.55, 0.1, 0.8)));
+            targets.push(commanded);
+        }
         let update = |e: Vec<SceneEntity>| SceneUpdate {
             deletions: vec![],
             entities: e,
@@ -318,7 +360,7 @@ impl SceneState {
             vehicles: update(vehicles),
             graph: update(vec![graph]),
             commands: update(vec![commands]),
-            ghost: update(vec![ghost]),
+            ghost: update(targets),
             tf,
             poses,
         }
@@ -493,6 +535,7 @@ mod tests {
             operator_seq: 0,
             operator_refused: 0,
             maneuvers_done: 0,
+            commanded: vec![],
             maneuvers_started: 0,
         };
         st.on_sensing(
@@ -571,5 +614,29 @@ mod tests {
         assert_eq!(f.ghost.entities[0].lines[0].points.len(), 2 * mission.edges.len());
         assert_eq!(f.poses.poses.len(), 5);
         assert_eq!(f.tf.transforms[4].child_frame_id, "vehicle_4");
+        // No maneuver: no commanded formation.
+        assert_eq!(f.ghost.entities.len(), 1);
+
+        // A maneuver moves the commanded formation along x: it is drawn where commanded,
+        // and its centroid's path grows as it moves (by 1 cm steps or more).
+        let mut ws = ws;
+        for k in 0..5 {
+            let dx = 0.1 * k as f64;
+            ws.commanded = mission.points.iter().map(|p| [p[0] + dx, p[1], p[2]]).collect();
+            let f = st.frame(&ws, now);
+            let c = &f.ghost.entities[1];
+            assert_eq!(c.id, "commanded");
+            assert_eq!(c.spheres.len(), 5);
+            let x = c.spheres[0].pose.as_ref().unwrap().position.as_ref().unwrap().x;
+            assert!((x - (mission.points[0][0] + dx)).abs() < 1e-12);
+            assert_eq!(c.lines[0].points.len(), 2 * k, "{k}: one segment per step moved");
+        }
+        // Again at the same place: the path does not grow.
+        let f = st.frame(&ws, now);
+        assert_eq!(f.ghost.entities[1].lines[0].points.len(), 8);
+        // RViz gets it under its own namespace, next to the desired formation.
+        let (_, formation) = crate::ros::markers_of(&f, now);
+        let ns: std::collections::BTreeSet<&str> = formation.markers.iter().map(|m| m.ns.as_str()).collect();
+        assert_eq!(ns, ["commanded", "formation"].into_iter().collect());
     }
 }

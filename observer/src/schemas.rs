@@ -20,7 +20,8 @@ pub fn schema(kind: Kind) -> (&'static str, String) {
 "cmd_flags":{{"type":"integer","description":"1 stale, 2 avoiding, 4 blocked"}}}}}}}},
 "operator_seq":{{"type":"integer","description":"last operator command taken in"}},
 "operator_refused":{{"type":"integer","description":"last operator command refused"}},
-"maneuvers_started":{{"type":"integer"}},"maneuvers_done":{{"type":"integer"}}}}}}"#
+"maneuvers_started":{{"type":"integer"}},"maneuvers_done":{{"type":"integer"}},
+"commanded":{{"type":"array","description":"the commanded formation, placed (maneuvers)","items":{VEC3}}}}}}}"#
             ),
         ),
         Kind::Sensing => (
@@ -314,6 +315,7 @@ mod tests {
                 operator_refused: 2,
                 maneuvers_started: 1,
                 maneuvers_done: 0,
+                commanded: vec![[1.0, 2.0, 3.0]],
             },
         );
         check(

@@ -221,6 +221,9 @@ impl Validate for WorldState {
             check_vec("position", &v.pos)?;
             check_vec("velocity", &v.vel)?;
         }
+        for p in &self.commanded {
+            check_vec("commanded point", p)?;
+        }
         Ok(())
     }
 }

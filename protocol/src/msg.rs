@@ -188,6 +188,9 @@ pub struct WorldState {
     /// ended.
     pub maneuvers_started: u32,
     pub maneuvers_done: u32,
+    /// While a maneuver plan runs: the commanded formation, placed where the operator wants
+    /// it now (world frame, by agent id), for the live view. Empty otherwise.
+    pub commanded: Vec<[f64; 3]>,
 }
 
 /// An agent's health counters, published about once a second on its status key.

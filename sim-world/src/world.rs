@@ -597,6 +597,11 @@ impl World {
             operator_refused: self.operator_refused,
             maneuvers_started: self.steering.started() as u32,
             maneuvers_done: self.steering.done() as u32,
+            commanded: if self.steering.has_plan() {
+                self.steering.placed()
+            } else {
+                Vec::new()
+            },
         }
     }
 

@@ -132,11 +132,21 @@ fn alive_ids(status: &serde_json::Value) -> Vec<u64> {
 
 /// `skein up` of [`scenario`] in scratch directory `name` as swarm `swarm`, once its mission
 /// started; with its runtime and run directories.
-fn started(name: &str, swarm: &str) -> (Up, PathBuf, PathBuf) {
+fn started(name: &str, swarm: &str, reshapes: bool) -> (Up, PathBuf, PathBuf) {
     let dir = scratch(name);
     let rtd = dir.join("rt");
     let run = dir.join("run");
     let scen = scenario(&dir);
+    if reshapes {
+        // Gains for a second formation, for a live reshape (formation 1).
+        std::fs::copy(
+            root().join("examples/maneuvers/line5.toml"),
+            dir.join("line5.toml"),
+        )
+        .unwrap();
+        let text = std::fs::read_to_string(&scen).unwrap() + "\n[steering]\nformations = [\"line5.toml\"]\n";
+        std::fs::write(&scen, text).unwrap();
+    }
     let up = Up::start(
         &[
             scen.to_str().unwrap(),
@@ -154,7 +164,7 @@ fn started(name: &str, swarm: &str) -> (Up, PathBuf, PathBuf) {
 #[test]
 fn up_then_status_then_land() {
     let _g = heavy();
-    let (mut up, rtd, run) = started("up-land", "upl");
+    let (mut up, rtd, run) = started("up-land", "upl", false);
 
     // No arguments: `skein status` finds the swarm `skein up` started.
     let s = status_json(&[], &rtd);
@@ -374,9 +384,9 @@ fn centroid(w: &serde_json::Value) -> [f64; 3] {
 }
 
 #[test]
-fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
+fn live_maneuvers_reshape_and_move_the_formation_and_bad_ones_are_refused() {
     let _g = heavy();
-    let (mut up, rtd, run) = started("up-live", "upm");
+    let (mut up, rtd, run) = started("up-live", "upm", true);
     let converged = |w: &serde_json::Value| {
         w["phase"] == "formation" && w["formation_error"].as_f64().is_some_and(|e| e < 0.01)
     };
@@ -392,7 +402,7 @@ fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
     let o = skein_env(&["scale", "--factor", "0"], &rtd);
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("factor 0 is not in [0.1, 10]"));
-    // Refused by the world: this mission has no formation 7.
+    // Refused by the world: this mission has formations 0 and 1 only.
     let o = skein_env(&["reshape", "--to", "7"], &rtd);
     assert!(!o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
     assert!(
@@ -400,6 +410,19 @@ fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
+
+    // Reshape to the line, live: every agent switches to its pre-designed gains for it.
+    let o = skein_env(&["reshape", "--to", "1"], &rtd);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut lined = serde_json::Value::Null;
+    assert!(
+        wait_until(Duration::from_secs(90), || {
+            lined = world_row(&rtd);
+            lined["maneuvers_done"] == 1 && converged(&lined)
+        }),
+        "the reshape never settled: {lined:#}"
+    );
+    let before = lined;
 
     // Move it 1 m along x, live: the world takes it in, the formation follows, and holds.
     let o = skein_env(&["move", "--by", "1,0,0", "--speed", "0.3"], &rtd);
@@ -409,7 +432,7 @@ fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
     assert!(
         wait_until(Duration::from_secs(60), || {
             after = world_row(&rtd);
-            after["maneuvers_done"] == 1 && converged(&after)
+            after["maneuvers_done"] == 2 && converged(&after)
         }),
         "the move never finished: {after:#}"
     );
@@ -425,11 +448,16 @@ fn live_maneuvers_move_the_formation_and_bad_ones_are_refused() {
     assert!(up.finish(Duration::from_secs(30)).success());
     let sum = read_json(&run.join("summary.json"));
     let m = sum["maneuvers"].as_array().unwrap();
-    assert_eq!(m.len(), 1, "only the accepted maneuver ran: {sum:#}");
-    assert_eq!(m[0]["kind"], "translate");
-    assert!(m[0]["settle_s"].as_f64().is_some(), "{sum:#}");
+    assert_eq!(m.len(), 2, "only the accepted maneuvers ran: {sum:#}");
+    assert_eq!(
+        (&m[0]["kind"], &m[1]["kind"]),
+        (&"reshape".into(), &"translate".into())
+    );
+    for k in 0..2 {
+        assert!(m[k]["settle_s"].as_f64().is_some(), "{sum:#}");
+    }
     assert!(
-        m[0]["path_p99"].as_f64().unwrap() < 0.1,
+        m[1]["path_p99"].as_f64().unwrap() < 0.1,
         "followed the path: {sum:#}"
     );
     assert_eq!(sum["collisions"], 0);

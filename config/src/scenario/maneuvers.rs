@@ -7,6 +7,8 @@
 //! gain = 0.6              # leader goal gain (1/s)
 //! feedforward = "all"     # commanded velocity to leaders and, for translations, to all;
 //!                         # or "leaders", or "none"
+//! formations = ["line.toml"]  # more formations with gains, for live reshapes (numbered
+//!                         # after the scripted reshape targets)
 //!
 //! [[maneuvers]]
 //! kind = "translate"      # the centroid along a path at `speed`:
@@ -173,6 +175,10 @@ pub(super) struct RawSteering {
     gain: Option<f64>,
     #[serde(default)]
     feedforward: Option<Feedforward>,
+    /// More formations to hold gains for, for live reshapes (`skein reshape --to N`): they
+    /// follow the scripted reshape targets in the formation numbering.
+    #[serde(default)]
+    formations: Vec<PathBuf>,
 }
 
 fn d_gain() -> f64 {
@@ -354,6 +360,22 @@ pub(super) fn check(
     }
     let raw_s = steering.unwrap_or_default();
     let n = base.n();
+    for (k, rel) in raw_s.formations.iter().enumerate() {
+        let fpath = dir.join(rel);
+        let target = Formation::load(&fpath)?;
+        if target.n() != n {
+            return fail(
+                path,
+                &format!("steering.formations[{k}]"),
+                format!(
+                    "{} has {} agents but the scenario's formation has {n}",
+                    fpath.display(),
+                    target.n()
+                ),
+            );
+        }
+        extra.push((fpath, target));
+    }
     let leaders = match raw_s.leaders {
         Some(l) => {
             if l.is_empty() {
