@@ -864,7 +864,7 @@ mod tests {
             f
         };
         let mut t = 0.0;
-        let mut step = |core: &mut RadioCore, f: &MocapFrame, t: &mut f64| {
+        let step = |core: &mut RadioCore, f: &MocapFrame, t: &mut f64| {
             *t += 0.01;
             core.on_mocap(f, *t);
             for a in 0..2 {

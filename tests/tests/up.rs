@@ -453,8 +453,8 @@ fn live_maneuvers_reshape_and_move_the_formation_and_bad_ones_are_refused() {
         (&m[0]["kind"], &m[1]["kind"]),
         (&"reshape".into(), &"translate".into())
     );
-    for k in 0..2 {
-        assert!(m[k]["settle_s"].as_f64().is_some(), "{sum:#}");
+    for done in m {
+        assert!(done["settle_s"].as_f64().is_some(), "{sum:#}");
     }
     assert!(
         m[1]["path_p99"].as_f64().unwrap() < 0.1,
