@@ -15,6 +15,7 @@
 //! | `skein/v1/<swarm>/sensing/tick` | sensing service (lock-step) | world | [`SensingTick`](crate::SensingTick) |
 //! | `skein/v1/<swarm>/sensing/status` | sensing service | world, tools | [`SensingStatus`](crate::SensingStatus) |
 //! | `skein/v1/<swarm>/alive/sensing` | liveliness token of the sensing service | world | – |
+//! | `skein/v1/<swarm>/mocap/status` | mocap bridge (`skein-natnet`) | tools, tests | counters, JSON |
 //! | `skein/v1/<swarm>/radio/<r>/telemetry` | radio bridge (`skein-crazyflie`), radio `r` | observers, tools | [`RadioTelemetry`](crate::RadioTelemetry) |
 //!
 //! The version is a plain chunk (`v1`), not a verbatim `@v1` chunk, so that `skein/**`
@@ -108,6 +109,14 @@ impl Keys {
     pub fn mocap_frame(&self) -> String {
         format!("{}/mocap/frame", self.prefix)
     }
+    /// The mocap bridge's counters (JSON): frames, drops, names.
+    pub fn mocap_status(&self) -> String {
+        format!("{}/mocap/status", self.prefix)
+    }
+    /// Everything a mocap bridge may publish.
+    pub fn mocap_all(&self) -> String {
+        format!("{}/mocap/**", self.prefix)
+    }
     pub fn world_tick(&self) -> String {
         format!("{}/world/tick", self.prefix)
     }
@@ -163,6 +172,7 @@ mod tests {
         assert_eq!(k.agent_id_of("skein/v1/demo/agent/x/cmd_vel"), None);
         assert_eq!(k.agent_id_of("skein/v1/other/agent/1/cmd_vel"), None);
         assert_eq!(k.mocap_frame(), "skein/v1/demo/mocap/frame");
+        assert_eq!(k.mocap_status(), "skein/v1/demo/mocap/status");
         assert_eq!(k.agent_id_of(&k.alive_sensing()), None, "not an agent");
     }
 

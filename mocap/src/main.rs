@@ -1,0 +1,94 @@
+//! `skein-natnet`: OptiTrack NatNet (Motive) to Skein's `MocapFrame` on Zenoh.
+
+use std::collections::BTreeMap;
+use std::net::Ipv4Addr;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use skein_mocap::map::{parse_body, UpAxis};
+use skein_mocap::node::{self, parse_server, Settings};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "skein-natnet",
+    version,
+    about = "Mocap bridge: OptiTrack NatNet frames from Motive to Skein's MocapFrame on Zenoh"
+)]
+struct Args {
+    /// Motive's command address, IPv4[:PORT] (port default 1510). Unicast or multicast
+    /// data follows what Motive's SERVERINFO says.
+    #[arg(long)]
+    server: String,
+    /// Local IPv4 interface for the NatNet sockets (0.0.0.0: the system's choice).
+    #[arg(long, default_value = "0.0.0.0")]
+    interface: Ipv4Addr,
+    /// Which axis is up in Motive's stream. Motive's default is Y up, converted to Skein's
+    /// Z up; set `z` if Motive's streaming pane is set to Z up.
+    #[arg(long, value_enum, default_value = "y")]
+    up_axis: UpAxis,
+    /// ID=NAME: publish Motive's rigid body ID as NAME (wins over Motive's own name),
+    /// e.g. --body 1=cf1. Repeatable.
+    #[arg(long = "body", value_parser = parse_body)]
+    bodies: Vec<(i32, String)>,
+    /// Seconds without a frame before connecting again.
+    #[arg(long, default_value_t = 2.0)]
+    silence_s: f64,
+    /// Seconds between status messages (mocap/status, JSON counters).
+    #[arg(long, default_value_t = 1.0)]
+    status_period_s: f64,
+    #[command(flatten)]
+    bus: skein_bus::BusArgs,
+}
+
+fn main() -> ExitCode {
+    skein_bus::init_logging("info,zenoh=warn");
+    let args = Args::parse();
+    let server = match parse_server(&args.server) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("skein-natnet: --server {e}");
+            return ExitCode::from(2);
+        }
+    };
+    for (what, v) in [("--silence-s", args.silence_s), ("--status-period-s", args.status_period_s)] {
+        if !(v.is_finite() && (0.01..=3600.0).contains(&v)) {
+            eprintln!("skein-natnet: {what} {v}: expected 0.01..=3600 seconds");
+            return ExitCode::from(2);
+        }
+    }
+    let mut overrides = BTreeMap::new();
+    for (id, name) in args.bodies {
+        if let Some(old) = overrides.insert(id, name.clone()) {
+            eprintln!("skein-natnet: --body {id} given twice ({old}, {name})");
+            return ExitCode::from(2);
+        }
+    }
+    let settings = Settings {
+        server,
+        interface: args.interface,
+        up: args.up_axis,
+        overrides,
+        silence: Duration::from_secs_f64(args.silence_s),
+        status_period: Duration::from_secs_f64(args.status_period_s),
+    };
+    skein_bus::use_zenoh_threads(skein_bus::Threads::Client);
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("skein-natnet: cannot start runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(node::run(settings, args.bus)) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("skein-natnet: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

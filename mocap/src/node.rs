@@ -1,0 +1,309 @@
+//! The bridge process (`skein-natnet`): Motive in over UDP, [`MocapFrame`]s out on Zenoh.
+//!
+//! - One thread owns the NatNet sockets (the `natnet` crate's clients are blocking std
+//!   sockets). It connects to Motive's command port (NAT_CONNECT, bounded by a deadline),
+//!   asks for the model definition (the rigid bodies' names), then receives frames: in
+//!   unicast mode on the command socket, sending NAT_KEEPALIVE every 250 ms as the NatNet
+//!   SDK's client does; in multicast mode on the group and data port SERVERINFO names.
+//!   A body id with no name asks for the model definition again (at most once a second).
+//!   No frame for `silence` and it connects again (Motive restarted or went away); the
+//!   counters carry over.
+//! - Each frame goes out on `mocap/frame` at once from that thread (congestion control
+//!   *drop*: a late frame is worth less than the next one), the counters about once a
+//!   period as JSON on `mocap/status`, and at exit in the log.
+//! - Bad input never stops it: see [`crate::map`]. Datagrams from another host than the
+//!   server are ignored and counted.
+
+use std::collections::BTreeMap;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::anyhow;
+use natnet::command;
+use natnet::net::{CommandClient, DataClient, RawCommandClient, MIN_DATA_BUFFER};
+use serde_json::json;
+use skein_bus::zenoh;
+use skein_protocol::{encode, Keys};
+use zenoh::pubsub::Publisher;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+use crate::map::{BadBody, Counters, LogGate, Mapper, Outcome, UpAxis};
+
+/// Motive's default command port.
+pub const COMMAND_PORT: u16 = 1510;
+const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(2);
+const KEEPALIVE_PERIOD: Duration = Duration::from_millis(250);
+const RECONNECT_PAUSE: Duration = Duration::from_secs(1);
+const MODELDEF_REFRESH: Duration = Duration::from_secs(1);
+const POLL: Duration = Duration::from_millis(50);
+
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// Motive's command address.
+    pub server: SocketAddrV4,
+    /// Local interface for the sockets (0.0.0.0: the system's choice).
+    pub interface: Ipv4Addr,
+    pub up: UpAxis,
+    /// `--body ID=NAME`: names that win over Motive's.
+    pub overrides: BTreeMap<i32, String>,
+    /// No frame for this long: connect again.
+    pub silence: Duration,
+    pub status_period: Duration,
+}
+
+/// `HOST[:PORT]` with an IPv4 host; the port defaults to Motive's 1510.
+pub fn parse_server(s: &str) -> Result<SocketAddrV4, String> {
+    if let Ok(a) = s.parse::<SocketAddrV4>() {
+        return Ok(a);
+    }
+    s.parse::<Ipv4Addr>()
+        .map(|ip| SocketAddrV4::new(ip, COMMAND_PORT))
+        .map_err(|_| format!("{s:?}: expected an IPv4 address, optionally with :PORT (default {COMMAND_PORT})"))
+}
+
+/// Run until SIGTERM or Ctrl-C; returns the counters.
+pub async fn run(settings: Settings, bus: skein_bus::BusArgs) -> anyhow::Result<Counters> {
+    let keys = Keys::new(&bus.swarm)?;
+    let session = bus.open().await?;
+    let frames = session
+        .declare_publisher(keys.mocap_frame())
+        .congestion_control(CongestionControl::Drop)
+        .priority(Priority::RealTime)
+        .express(true)
+        .await
+        .map_err(|e| anyhow!("declare mocap publisher: {e}"))?;
+    let status = session
+        .declare_publisher(keys.mocap_status())
+        .congestion_control(CongestionControl::Drop)
+        .await
+        .map_err(|e| anyhow!("declare status publisher: {e}"))?;
+    tracing::info!(server = %settings.server, up = ?settings.up, key = %keys.mocap_frame(), "NatNet bridge up");
+    let stop = Arc::new(AtomicBool::new(false));
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let halt = stop.clone();
+    let worker = std::thread::Builder::new()
+        .name("natnet".into())
+        .spawn(move || {
+            let out = natnet_loop(&settings, &halt, &frames, &status);
+            let _ = done_tx.send(());
+            (out, status)
+        })
+        .map_err(|e| anyhow!("start the NatNet thread: {e}"))?;
+    let shutdown = skein_bus::shutdown_signal();
+    tokio::select! {
+        _ = shutdown => tracing::info!("shutting down"),
+        _ = done_rx => {}
+    }
+    stop.store(true, Ordering::Relaxed);
+    let (counters, status) = tokio::task::spawn_blocking(move || worker.join())
+        .await
+        .map_err(|e| anyhow!("{e}"))?
+        .map_err(|_| anyhow!("the NatNet thread panicked"))?;
+    let _ = status
+        .put(serde_json::to_vec(&json!({ "connected": false, "counters": counters })).unwrap_or_default())
+        .await;
+    tracing::info!(?counters, "NatNet bridge counters at exit");
+    let _ = session.close().await;
+    Ok(counters)
+}
+
+struct Gates {
+    malformed: LogGate,
+    bodies: LogGate,
+    foreign: LogGate,
+    connect: LogGate,
+}
+
+fn natnet_loop(s: &Settings, stop: &AtomicBool, frames: &Publisher<'_>, status: &Publisher<'_>) -> Counters {
+    let mut carry = Counters::default();
+    let mut gates = Gates {
+        malformed: LogGate::default(),
+        bodies: LogGate::default(),
+        foreign: LogGate::default(),
+        connect: LogGate::default(),
+    };
+    while !stop.load(Ordering::Relaxed) {
+        match session(s, stop, frames, status, carry, &mut gates) {
+            Ok(c) | Err((c, _)) if stop.load(Ordering::Relaxed) => {
+                carry = c;
+                break;
+            }
+            Ok(c) => carry = c,
+            Err((c, e)) => {
+                carry = c;
+                if gates.connect.should_log() {
+                    tracing::warn!(server = %s.server, attempt = gates.connect.count(), "NatNet: {e:#}");
+                }
+                let until = Instant::now() + RECONNECT_PAUSE;
+                while Instant::now() < until && !stop.load(Ordering::Relaxed) {
+                    std::thread::sleep(POLL);
+                }
+            }
+        }
+    }
+    carry
+}
+
+/// One connection to the server: until it falls silent (`Ok`) or fails (`Err`), or `stop`.
+fn session(
+    s: &Settings,
+    stop: &AtomicBool,
+    frames: &Publisher<'_>,
+    status: &Publisher<'_>,
+    carry: Counters,
+    gates: &mut Gates,
+) -> Result<Counters, (Counters, anyhow::Error)> {
+    let fail = |e: anyhow::Error| (carry, e);
+    let mut client = CommandClient::bind(s.interface, s.server).map_err(|e| fail(anyhow!("bind: {e}")))?;
+    let info = client
+        .connect_handshake(HANDSHAKE_TIMEOUT)
+        .map_err(|e| fail(anyhow!("NAT_CONNECT: {e}")))?;
+    let mut m = Mapper::for_server(s.up, &info, s.overrides.clone())
+        .map_err(|e| fail(anyhow!(e)))?
+        .with_counters(carry);
+    m.counters.connects += 1;
+    let modeldef = command::request_modeldef().map_err(|e| fail(anyhow!("{e:?}")))?;
+    match client.exchange(&modeldef, HANDSHAKE_TIMEOUT) {
+        Ok(dg) => {
+            m.datagram(&dg);
+        }
+        Err(e) => tracing::warn!("no model definition yet ({e}); names from --body only until one arrives"),
+    }
+    tracing::info!(
+        app = %info.application_name,
+        motive = %info.server_version,
+        natnet = %info.protocol_version,
+        clock_hz = info.high_res_clock_frequency,
+        multicast = info.connection.multicast,
+        bodies = ?m.names(),
+        "connected to the NatNet server"
+    );
+    let raw = client.into_raw();
+    let data = if info.connection.multicast {
+        let d = DataClient::bind_multicast(s.interface, info.multicast_group(), info.connection.data_port)
+            .map_err(|e| (m.counters, anyhow!("join {}:{}: {e}", info.multicast_group(), info.connection.data_port)))?;
+        raw.set_nonblocking(true).map_err(|e| (m.counters, anyhow!("{e}")))?;
+        Some(d)
+    } else {
+        None
+    };
+    let server_ip = IpAddr::V4(*s.server.ip());
+    let mut buf = vec![0u8; MIN_DATA_BUFFER];
+    let mut last_keepalive: Option<Instant> = None;
+    let mut last_frame = Instant::now();
+    let mut last_status: Option<Instant> = None;
+    let mut last_refresh = Instant::now();
+    let publish_status = |m: &Mapper, connected: bool| {
+        let names: BTreeMap<String, String> = m.names().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        let doc = json!({
+            "server": s.server.to_string(),
+            "connected": connected,
+            "natnet": m.version().to_string(),
+            "up_axis": s.up,
+            "bodies": names,
+            "counters": m.counters,
+        });
+        let _ = status.put(serde_json::to_vec(&doc).unwrap_or_default()).wait();
+    };
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            let _ = raw.send(&command::disconnect_datagram());
+            return Ok(m.counters);
+        }
+        if data.is_none() && last_keepalive.is_none_or(|t| t.elapsed() >= KEEPALIVE_PERIOD) {
+            let _ = raw.send(&command::keepalive_datagram());
+            last_keepalive = Some(Instant::now());
+        }
+        if last_status.is_none_or(|t| t.elapsed() >= s.status_period) {
+            publish_status(&m, true);
+            last_status = Some(Instant::now());
+        }
+        if last_frame.elapsed() > s.silence {
+            let _ = raw.send(&command::disconnect_datagram());
+            publish_status(&m, false);
+            tracing::warn!(silent_s = s.silence.as_secs_f64(), "no frame from the server: connecting again");
+            return Ok(m.counters);
+        }
+        // Model definitions (multicast: the command socket, polled) and frames.
+        if let Some(d) = &data {
+            for _ in 0..16 {
+                let Ok((n, from)) = raw.recv(&mut buf) else { break };
+                handle(&mut m, &buf[..n], from, server_ip, frames, &raw, &mut last_refresh, &mut last_frame, gates);
+            }
+            let _ = d.set_read_timeout(Some(POLL));
+            if let Ok((n, from)) = d.recv(&mut buf) {
+                handle(&mut m, &buf[..n], from, server_ip, frames, &raw, &mut last_refresh, &mut last_frame, gates);
+            }
+        } else {
+            let _ = raw.set_read_timeout(Some(POLL.min(KEEPALIVE_PERIOD)));
+            if let Ok((n, from)) = raw.recv(&mut buf) {
+                handle(&mut m, &buf[..n], from, server_ip, frames, &raw, &mut last_refresh, &mut last_frame, gates);
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn handle(
+    m: &mut Mapper,
+    bytes: &[u8],
+    from: SocketAddr,
+    server_ip: IpAddr,
+    frames: &Publisher<'_>,
+    raw: &RawCommandClient,
+    last_refresh: &mut Instant,
+    last_frame: &mut Instant,
+    gates: &mut Gates,
+) {
+    if from.ip() != server_ip {
+        m.counters.foreign += 1;
+        if gates.foreign.should_log() {
+            tracing::warn!(%from, count = gates.foreign.count(), "ignored a datagram from another host than the server");
+        }
+        return;
+    }
+    match m.datagram(bytes) {
+        Outcome::Frame(f, bad) => {
+            *last_frame = Instant::now();
+            if frames.put(encode(&f)).wait().is_ok() {
+                m.counters.published += 1;
+            }
+            let mut unknown = false;
+            for b in &bad {
+                unknown |= matches!(b, BadBody::Unknown(_));
+                if gates.bodies.should_log() {
+                    tracing::warn!(frame = f.frame_number, count = gates.bodies.count(), "left a body out: {b}");
+                }
+            }
+            if unknown && last_refresh.elapsed() >= MODELDEF_REFRESH {
+                *last_refresh = Instant::now();
+                if let Ok(r) = command::request_modeldef() {
+                    let _ = raw.send(r.as_bytes());
+                }
+            }
+        }
+        Outcome::Names(n) => tracing::info!(bodies = ?m.names(), "model definition: {n} rigid bodies"),
+        Outcome::Malformed(e) | Outcome::BadFrame(e) => {
+            if gates.malformed.should_log() {
+                tracing::warn!(count = gates.malformed.count(), len = bytes.len(), "dropped a datagram: {e}");
+            }
+        }
+        Outcome::Other(id) => tracing::debug!(id, "ignored a NatNet message"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn server_addresses_default_to_motives_command_port() {
+        assert_eq!(parse_server("10.0.0.5"), Ok("10.0.0.5:1510".parse().unwrap()));
+        assert_eq!(parse_server("127.0.0.1:4000"), Ok("127.0.0.1:4000".parse().unwrap()));
+        assert!(parse_server("motive.local").is_err());
+        assert!(parse_server("10.0.0.5:x").is_err());
+    }
+}
