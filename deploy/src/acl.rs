@@ -14,6 +14,7 @@
 //! | `operator` (launcher, `skein status/land/estop`) | `P/operator` | `P/world/**`, `P/agent/*/status` | watch `P/alive/**` | world, status |
 //! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**`, token `P/alive/observer` | everything |
 //! | `radio` (`skein-crazyflie`, the radio bridge) | `P/radio/**` (telemetry) | `P/agent/*/cmd_vel`, `P/mocap/**`, `P/operator` | – | commands, mocap, operator |
+//! | `mocap` (`skein-natnet`, the mocap bridge) | `P/mocap/**` (frames, status) | nothing | – | nothing |
 //!
 //! Everyone may *receive* subscriber declarations under `P/**`: that is how a publisher
 //! learns that someone listens (matching), and it reveals key names only, never data.
@@ -47,16 +48,20 @@ pub enum Role {
     /// hears the agents' commands, the mocap and the operator (land, e-stop), and says
     /// nothing but its telemetry.
     Radio,
+    /// A real mocap bridge (`skein-natnet`), in the fake Vicon's place: it publishes mocap
+    /// frames and its own status, and hears nothing.
+    Mocap,
 }
 
 impl Role {
     /// Infrastructure roles, each one user.
-    pub const INFRA: [Role; 5] = [
+    pub const INFRA: [Role; 6] = [
         Role::World,
         Role::Sensing,
         Role::Operator,
         Role::Observer,
         Role::Radio,
+        Role::Mocap,
     ];
 
     pub fn user(&self) -> String {
@@ -67,6 +72,7 @@ impl Role {
             Role::Operator => "operator".into(),
             Role::Observer => "observer".into(),
             Role::Radio => "radio".into(),
+            Role::Mocap => "mocap".into(),
         }
     }
 }
@@ -470,6 +476,10 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
             ),
         ],
     );
+    grant(
+        Role::Mocap,
+        vec![rule("mocap-publish", "ingress", &["put"], vec![keys.mocap_all()])],
+    );
     // Matching: a publisher learns that a subscriber exists.
     rules.push(rule(
         "everyone-matching",
@@ -570,6 +580,36 @@ mod tests {
             .collect();
         assert_eq!(radio_rules.len(), 3, "no liveliness, no sensing, no world keys");
         assert!(Secrets::generate(1).dictionary().contains("radio:"));
+    }
+
+    #[test]
+    fn the_mocap_bridge_publishes_only_mocap_keys_and_hears_nothing() {
+        let keys = Keys::new("t").unwrap();
+        let acl = access_control(&keys, 2, false);
+        let rules = acl["rules"].as_array().unwrap();
+        let of = |id: &str| {
+            rules
+                .iter()
+                .find(|r| r["id"] == id)
+                .unwrap_or_else(|| panic!("rule {id}"))
+                .clone()
+        };
+        assert_eq!(of("mocap-publish")["key_exprs"], json!(["skein/v1/t/mocap/**"]));
+        assert_eq!(of("mocap-publish")["messages"], json!(["put"]));
+        assert_eq!(of("mocap-publish")["flows"], json!(["ingress"]));
+        let mocap_rules: Vec<&Value> = rules
+            .iter()
+            .filter(|r| r["id"].as_str().is_some_and(|id| id.starts_with("mocap-")))
+            .collect();
+        assert_eq!(mocap_rules.len(), 1, "no subscription, no liveliness, nothing received");
+        let policy = acl["policies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["subjects"] == json!(["user-mocap"]))
+            .expect("a policy for the mocap login");
+        assert_eq!(policy["rules"], json!(["mocap-publish"]));
+        assert!(Secrets::generate(1).dictionary().contains("mocap:"));
     }
 
     #[test]
