@@ -1,0 +1,336 @@
+//! The NatNet mocap bridge (`skein-natnet`) as a process: a router with the default-deny
+//! ACL and one login per process, a fake Motive on loopback UDP (`skein_mocap::fake`,
+//! built only on the `natnet` crate's encoders: SERVERINFO, MODELDEF and
+//! `SyntheticServer` frames), the real bridge with its own `mocap` login, and the test
+//! watching the bus as an observer.
+//!
+//! - The frames on `mocap/frame` carry the fake's bodies under their MODELDEF names, with
+//!   Motive's Y-up poses turned to Skein's Z up, (x, y, z, w) quaternions, the occlusion
+//!   of a dropped-out body, the frame numbers, timestamps and latencies Motive sent.
+//! - Garbage from the server's address, a NaN pose, an unknown body and a datagram from
+//!   another host are counted (on `mocap/status`), logged only a few times, and the
+//!   stream goes on; SIGTERM ends the bridge cleanly with its counters in the log.
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use skein_bus::zenoh;
+use skein_deploy::acl::{Role, Secrets, USERS_FILE};
+use skein_mocap::fake::{FakeMotive, Script, CLOCK_HZ};
+use skein_mocap::natnet::{DataSet, ModelDef, PlannedBody, RigidBodyDef, SyntheticServer, Version};
+use skein_protocol::{decode, Keys, MocapFrame};
+use skein_tests::*;
+use zenoh::Wait;
+
+const RATE_HZ: f64 = 100.0;
+const FIRST_FRAME: i32 = 5000;
+/// 2.5 ms from mid-exposure to transmit, in the fake's 10 MHz ticks.
+const LATENCY_TICKS: u64 = 25_000;
+const YAW: f32 = 0.3;
+
+/// Motive's poses (Y up) of the fake's bodies in frame `k`.
+fn cf1_position(k: u32) -> [f32; 3] {
+    // 0.7 m up (Motive's y), drifting along Motive's x, 0.25 m along Motive's -z.
+    [0.5 + 0.001 * (k % 200) as f32, 0.7, -0.25]
+}
+const CF2_POSITION: [f32; 3] = [-0.5, 1.1, 1.0];
+const OBSTACLE_POSITION: [f32; 3] = [0.0, 0.05, 0.0];
+
+fn cf2_dropped_out(k: u32) -> bool {
+    k % 10 == 3
+}
+
+/// Yaw about Motive's up axis (y), scalar last.
+fn yaw_quaternion() -> [f32; 4] {
+    [0.0, (YAW / 2.0).sin(), 0.0, (YAW / 2.0).cos()]
+}
+
+fn model() -> ModelDef {
+    ModelDef {
+        datasets: [(1, "cf1"), (2, "cf2"), (3, "obstacle")]
+            .into_iter()
+            .map(|(id, name)| {
+                DataSet::RigidBody(RigidBodyDef {
+                    name: name.into(),
+                    id,
+                    parent_id: -1,
+                    offset: [0.0; 3],
+                    tail: vec![0, 0, 0, 0],
+                })
+            })
+            .collect(),
+    }
+}
+
+fn server() -> SyntheticServer {
+    SyntheticServer::new(Version::V4_1, CLOCK_HZ)
+}
+
+/// Frame `k`: cf1 moving, cf2 out every tenth frame, a static obstacle and body 7, which
+/// Motive's model definition does not name.
+fn script() -> Script {
+    Box::new(|k| {
+        let mut bodies = vec![PlannedBody::tracked(1, cf1_position(k), yaw_quaternion())];
+        bodies.push(if cf2_dropped_out(k) {
+            PlannedBody::dropout(2)
+        } else {
+            PlannedBody::tracked(2, CF2_POSITION, [0.0, 0.0, 0.0, 1.0])
+        });
+        bodies.push(PlannedBody::tracked(3, OBSTACLE_POSITION, [0.0, 0.0, 0.0, 1.0]));
+        bodies.push(PlannedBody::tracked(7, [0.0; 3], [0.0, 0.0, 0.0, 1.0]));
+        let mut f = server().frame(FIRST_FRAME + k as i32, 10.0 + f64::from(k) / RATE_HZ, &bodies);
+        f.timing.transmit = f.timing.camera_mid_exposure + LATENCY_TICKS;
+        Some(f)
+    })
+}
+
+#[derive(Default)]
+struct Seen {
+    frames: Vec<MocapFrame>,
+    /// Payloads on `mocap/frame` that did not decode as a valid `MocapFrame`.
+    undecodable: u64,
+    status: Option<serde_json::Value>,
+}
+
+struct Rig {
+    dir: PathBuf,
+    seen: Arc<Mutex<Seen>>,
+    fake: FakeMotive,
+    bridge: KillOnDrop,
+    _observer: zenoh::Session,
+    _rt: tokio::runtime::Runtime,
+    _router: KillOnDrop,
+}
+
+impl Rig {
+    fn start(name: &str) -> Rig {
+        let dir = scratch(name);
+        let keys = Keys::new(name).unwrap();
+        let sdir = dir.join("secrets");
+        let secrets = Secrets::generate(0);
+        secrets.write(&sdir, &keys, &sdir.join(USERS_FILE)).unwrap();
+        let ep = format!("tcp/127.0.0.1:{}", free_port());
+        let router = spawn_router(&ep, &sdir, &dir.join("router.log"));
+
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let mut b = skein_bus::BusArgs::local(&ep, name);
+        b.credentials = Some(secrets.credentials(Role::Observer));
+        b.connect_timeout_s = 20.0;
+        let observer = rt.block_on(b.open()).unwrap();
+        let seen: Arc<Mutex<Seen>> = Arc::default();
+        let s = seen.clone();
+        observer
+            .declare_subscriber(keys.mocap_frame())
+            .callback(move |m| {
+                let mut s = s.lock().unwrap();
+                match decode::<MocapFrame>(&m.payload().to_bytes()) {
+                    Ok(f) => s.frames.push(f),
+                    Err(_) => s.undecodable += 1,
+                }
+            })
+            .background()
+            .wait()
+            .unwrap();
+        let s = seen.clone();
+        observer
+            .declare_subscriber(keys.mocap_status())
+            .callback(move |m| {
+                if let Ok(v) = serde_json::from_slice(&m.payload().to_bytes()) {
+                    s.lock().unwrap().status = Some(v);
+                }
+            })
+            .background()
+            .wait()
+            .unwrap();
+
+        let fake = FakeMotive::start(model(), RATE_HZ, script()).unwrap();
+        let args = strings(&[
+            "--connect",
+            &ep,
+            "--swarm",
+            name,
+            "--server",
+            &fake.addr().to_string(),
+            "--up-axis",
+            "y",
+            "--status-period-s",
+            "0.1",
+        ]);
+        let bridge = spawn_logged(
+            &bin("skein-natnet"),
+            &args,
+            &login_env(secrets.credentials(Role::Mocap)),
+            &dir.join("bridge.log"),
+        );
+        Rig {
+            dir,
+            seen,
+            fake,
+            bridge,
+            _observer: observer,
+            _rt: rt,
+            _router: router,
+        }
+    }
+
+    fn wait(&self, limit: Duration, what: &str, cond: impl Fn(&Seen) -> bool) {
+        let ok = wait_until(limit, || cond(&self.seen.lock().unwrap()));
+        if !ok {
+            let s = self.seen.lock().unwrap();
+            panic!(
+                "{what}: not within {limit:?}; {} frames, status {:?}, fake {:?}; logs in {}",
+                s.frames.len(),
+                s.status,
+                self.fake.stats(),
+                self.dir.display()
+            );
+        }
+    }
+
+    fn counter(&self, name: &str) -> u64 {
+        counter(&self.seen.lock().unwrap(), name)
+    }
+}
+
+fn counter(s: &Seen, name: &str) -> u64 {
+    s.status
+        .as_ref()
+        .and_then(|v| v["counters"][name].as_u64())
+        .unwrap_or(0)
+}
+
+fn close(a: &[f64], b: &[f64]) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6)
+}
+
+#[test]
+fn frames_from_a_fake_motive_reach_the_bus_z_up_with_names_and_metadata() {
+    let rig = Rig::start("natnet");
+    rig.wait(Duration::from_secs(60), "200 mocap frames on the bus", |s| s.frames.len() >= 200);
+    rig.wait(Duration::from_secs(10), "a status counting the unnamed body", |s| {
+        counter(s, "unknown_bodies") > 0 && counter(s, "published") >= 200
+    });
+    let frames = rig.seen.lock().unwrap().frames.clone();
+    let mut occluded = 0;
+    for (i, f) in frames.iter().enumerate() {
+        assert!(f.frame_number >= FIRST_FRAME as u64, "{f:?}");
+        let k = (f.frame_number - FIRST_FRAME as u64) as u32;
+        if i > 0 {
+            assert!(f.frame_number > frames[i - 1].frame_number, "frame numbers increase");
+        }
+        assert_eq!(f.timestamp_us, ((10.0 + f64::from(k) / RATE_HZ) * 1e6).round() as u64);
+        assert_eq!(f.latency_us, 2500, "mid-exposure to transmit");
+        let names: Vec<&str> = f.bodies.iter().map(|b| b.name.as_str()).collect();
+        assert_eq!(names, ["cf1", "cf2", "obstacle"], "MODELDEF names; body 7 has none");
+
+        // Motive (x, y, z), y up -> Skein (x, -z, y), z up.
+        let [x, y, z] = cf1_position(k).map(f64::from);
+        let cf1 = &f.bodies[0];
+        assert!(!cf1.occluded);
+        assert_eq!(cf1.position, [x, -z, y], "frame {k}");
+        assert!((cf1.position[2] - 0.7).abs() < 1e-6, "0.7 m up is z = 0.7");
+        let half = f64::from(YAW) / 2.0;
+        assert!(close(&cf1.quaternion, &[0.0, 0.0, half.sin(), half.cos()]), "{:?}", cf1.quaternion);
+        let [qx, qy, qz, qw] = cf1.quaternion;
+        let yaw = (2.0 * (qw * qz + qx * qy)).atan2(1.0 - 2.0 * (qy * qy + qz * qz));
+        assert!((yaw - f64::from(YAW)).abs() < 1e-6, "the yaw about Motive's up is the yaw about z");
+
+        let cf2 = &f.bodies[1];
+        assert_eq!(cf2.occluded, cf2_dropped_out(k), "frame {k}: {cf2:?}");
+        if cf2.occluded {
+            occluded += 1;
+        } else {
+            let [x, y, z] = CF2_POSITION.map(f64::from);
+            assert_eq!(cf2.position, [x, -z, y]);
+            assert_eq!(cf2.quaternion, [0.0, 0.0, 0.0, 1.0]);
+        }
+        let [x, y, z] = OBSTACLE_POSITION.map(f64::from);
+        assert_eq!(f.bodies[2].position, [x, -z, y]);
+    }
+    assert!(occluded >= 15, "cf2 drops out every tenth frame: {occluded}");
+    // On loopback nothing is lost: every frame the fake sent up to the last one seen.
+    let span = frames.last().unwrap().frame_number - frames[0].frame_number + 1;
+    assert_eq!(span, frames.len() as u64, "no gap in the frame numbers");
+
+    assert_eq!(rig.seen.lock().unwrap().undecodable, 0);
+    let stats = rig.fake.stats();
+    assert_eq!(stats.connects, 1, "{stats:?}");
+    assert!(stats.modeldef_requests >= 1, "{stats:?}");
+    assert!(stats.keepalives >= 1, "unicast: the bridge keeps the stream alive: {stats:?}");
+    let s = rig.seen.lock().unwrap();
+    let status = s.status.as_ref().unwrap();
+    assert_eq!(status["connected"], true);
+    assert_eq!(status["natnet"], "4.1.0.0");
+    assert_eq!(status["bodies"]["1"], "cf1");
+    for c in ["malformed", "bad_poses", "bad_frames", "foreign", "duplicate_bodies"] {
+        assert_eq!(counter(&s, c), 0, "{c}: {status}");
+    }
+    assert!(counter(&s, "occluded") >= 15, "{status}");
+}
+
+#[test]
+fn garbage_a_nan_pose_and_a_foreign_sender_are_counted_and_the_stream_goes_on() {
+    let mut rig = Rig::start("natnet-bad");
+    rig.wait(Duration::from_secs(60), "the first frames", |s| s.frames.len() >= 20);
+
+    // Garbage from the server's own address (it passes the bridge's source check).
+    for i in 0..40u8 {
+        rig.fake.inject(&[0xff, i, 0x01]).unwrap(); // shorter than NatNet's header
+        rig.fake.inject(&[7, 0, 2, 0, i, i]).unwrap(); // a frame of data, cut short
+    }
+    let good = server()
+        .datagram(1, 1.0, &[PlannedBody::tracked(1, [0.0; 3], [0.0, 0.0, 0.0, 1.0])])
+        .unwrap();
+    for cut in [4, 9, 17, good.len() / 2] {
+        rig.fake.inject(&good[..cut]).unwrap();
+    }
+    // A NaN pose for a known body.
+    let nan = server()
+        .datagram(2, 1.0, &[PlannedBody::tracked(1, [f32::NAN, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])])
+        .unwrap();
+    rig.fake.inject(&nan).unwrap();
+    // Another host on the loopback network.
+    let foreign = std::net::UdpSocket::bind("127.0.0.2:0").unwrap();
+    foreign.send_to(&good, rig.fake.stats().client.unwrap()).unwrap();
+
+    let before = rig.counter("published");
+    rig.wait(Duration::from_secs(20), "every bad datagram counted", |s| {
+        counter(s, "malformed") >= 80 && counter(s, "bad_poses") >= 1 && counter(s, "foreign") >= 1
+    });
+    rig.wait(Duration::from_secs(20), "the stream goes on", |s| {
+        counter(s, "published") >= before + 50
+    });
+    assert!(rig.bridge.0.try_wait().unwrap().is_none(), "the bridge is still running");
+    {
+        let s = rig.seen.lock().unwrap();
+        // The NaN frame went out without its bad body; every frame on the bus decoded and
+        // none carries a NaN.
+        assert_eq!(s.undecodable, 0);
+        let nan_frame = s.frames.iter().find(|f| f.frame_number == 2).expect("the NaN frame, without the body");
+        assert!(nan_frame.bodies.is_empty(), "{nan_frame:?}");
+        assert!(s
+            .frames
+            .iter()
+            .flat_map(|f| &f.bodies)
+            .all(|b| b.position.iter().all(|x| x.is_finite())));
+    }
+
+    // SIGTERM: a clean exit with the counters in the log.
+    unsafe {
+        libc::kill(rig.bridge.0.id() as i32, libc::SIGTERM);
+    }
+    let ok = wait_until(Duration::from_secs(20), || rig.bridge.0.try_wait().ok().flatten().is_some());
+    assert!(ok, "the bridge did not stop on SIGTERM");
+    assert!(rig.bridge.0.wait().unwrap().success());
+    let log = std::fs::read_to_string(rig.dir.join("bridge.log")).unwrap();
+    assert!(log.contains("counters at exit"), "{log}");
+    assert!(!log.contains("panicked"), "{log}");
+    // 84 malformed datagrams, logged the first five times only.
+    let logged = log.lines().filter(|l| l.contains("dropped a datagram")).count();
+    assert_eq!(logged, 5, "{log}");
+}
