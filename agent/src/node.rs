@@ -199,7 +199,7 @@ impl DropLog {
     fn log(&mut self, agent: u32, kind: &str, reason: &str) {
         let n = self.counts.entry(kind.to_owned()).or_insert(0);
         *n += 1;
-        if *n <= 5 || *n % 1000 == 0 {
+        if *n <= 5 || n.is_multiple_of(1000) {
             tracing::warn!(agent, kind, count = *n, "dropped measurement: {reason}");
         }
     }

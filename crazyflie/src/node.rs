@@ -90,7 +90,7 @@ impl Drops {
     fn note(&mut self, what: &str, e: &dyn std::fmt::Display) {
         self.logged += 1;
         // The first few, then one in a thousand: garbage must not flood the log.
-        if self.logged <= 5 || self.logged % 1000 == 0 {
+        if self.logged <= 5 || self.logged.is_multiple_of(1000) {
             tracing::warn!(count = self.logged, "dropped {what}: {e}");
         }
     }
@@ -419,7 +419,7 @@ async fn vehicle_task(
             Ok(cf) => Arc::new(cf),
             Err(e) => {
                 failures += 1;
-                if failures <= 3 || failures % 60 == 0 {
+                if failures <= 3 || failures.is_multiple_of(60) {
                     tracing::warn!(radio, agent, ?uri, "cannot connect (attempt {failures}): {e:#}");
                 }
                 // What was decided for a vehicle out of reach is out of date by the time

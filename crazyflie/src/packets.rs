@@ -224,7 +224,7 @@ pub fn decode(p: &Packet) -> Uplink {
         }
         (LOCALIZATION_PORT, LOCALIZATION_GENERIC_CHANNEL, TYPE_EXT_POSE_PACKED) => {
             let items = &d[1..];
-            if items.is_empty() || items.len() % PACKED_POSE_ITEM != 0 {
+            if items.is_empty() || !items.len().is_multiple_of(PACKED_POSE_ITEM) {
                 return Uplink::Malformed;
             }
             Uplink::PackedPoses(

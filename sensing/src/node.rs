@@ -176,7 +176,7 @@ impl SensingNode {
                         Err(e) => {
                             svc.note_malformed();
                             drops += 1;
-                            if drops <= 5 || drops % 1000 == 0 {
+                            if drops <= 5 || drops.is_multiple_of(1000) {
                                 tracing::warn!(count = drops, "dropped mocap frame: {e}");
                             }
                         }

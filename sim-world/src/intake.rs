@@ -77,7 +77,7 @@ pub fn check_operator(bytes: &[u8], counters: &IntakeCounters) -> Result<Operato
 /// Log the first few drops, then one in a thousand, so garbage cannot flood the log.
 pub fn log_drop(counters: &IntakeCounters, what: &str) {
     let n = counters.total();
-    if n <= 5 || n % 1000 == 0 {
+    if n <= 5 || n.is_multiple_of(1000) {
         tracing::warn!(dropped = n, "dropped {what}");
     }
 }
