@@ -601,7 +601,11 @@ mod tests {
             .iter()
             .filter(|r| r["id"].as_str().is_some_and(|id| id.starts_with("mocap-")))
             .collect();
-        assert_eq!(mocap_rules.len(), 1, "no subscription, no liveliness, nothing received");
+        assert_eq!(
+            mocap_rules.len(),
+            1,
+            "no subscription, no liveliness, nothing received"
+        );
         let policy = acl["policies"]
             .as_array()
             .unwrap()

@@ -22,7 +22,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use natnet::{
-    ConnectionInfo, FrameOfData, ModelDef, ServerInfo, Version, NAT_CONNECT, NAT_KEEPALIVE, NAT_REQUEST_MODELDEF,
+    ConnectionInfo, FrameOfData, ModelDef, ServerInfo, Version, NAT_CONNECT, NAT_KEEPALIVE,
+    NAT_REQUEST_MODELDEF,
 };
 
 /// The fake's clock (ticks per second), as Motive on Windows reports it.
@@ -82,7 +83,9 @@ impl FakeMotive {
             let mut heard: Option<Instant> = None;
             let mut k = 0u32;
             while !halt.load(Ordering::Relaxed) {
-                let wait = next.saturating_duration_since(Instant::now()).max(Duration::from_micros(200));
+                let wait = next
+                    .saturating_duration_since(Instant::now())
+                    .max(Duration::from_micros(200));
                 let _ = sock.set_read_timeout(Some(wait));
                 if let Ok((n, from)) = sock.recv_from(&mut buf) {
                     let id = (n >= 2).then(|| u16::from_le_bytes([buf[0], buf[1]]));
@@ -114,7 +117,9 @@ impl FakeMotive {
                     next = now + period;
                 }
                 let client = st.lock().unwrap_or_else(|e| e.into_inner()).client;
-                let (Some(client), Some(h)) = (client, heard) else { continue };
+                let (Some(client), Some(h)) = (client, heard) else {
+                    continue;
+                };
                 if h.elapsed() > Duration::from_secs(1) {
                     continue;
                 }

@@ -51,7 +51,10 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    for (what, v) in [("--silence-s", args.silence_s), ("--status-period-s", args.status_period_s)] {
+    for (what, v) in [
+        ("--silence-s", args.silence_s),
+        ("--status-period-s", args.status_period_s),
+    ] {
         if !(v.is_finite() && (0.01..=3600.0).contains(&v)) {
             eprintln!("skein-natnet: {what} {v}: expected 0.01..=3600 seconds");
             return ExitCode::from(2);

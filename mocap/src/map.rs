@@ -165,7 +165,12 @@ pub struct Mapper {
 
 impl Mapper {
     /// `overrides` must hold valid names ([`check_name`]).
-    pub fn new(up: UpAxis, version: Version, clock_hz: u64, overrides: BTreeMap<i32, String>) -> Result<Mapper, String> {
+    pub fn new(
+        up: UpAxis,
+        version: Version,
+        clock_hz: u64,
+        overrides: BTreeMap<i32, String>,
+    ) -> Result<Mapper, String> {
         let decoder = Decoder::new(version)
             .map_err(|e| format!("NatNet {version}: {e}"))?
             // Motive may append fields this decoder does not know; keep what it does know.
@@ -181,8 +186,17 @@ impl Mapper {
     }
 
     /// A mapper for the server that answered the handshake.
-    pub fn for_server(up: UpAxis, info: &ServerInfo, overrides: BTreeMap<i32, String>) -> Result<Mapper, String> {
-        Mapper::new(up, info.protocol_version, info.high_res_clock_frequency, overrides)
+    pub fn for_server(
+        up: UpAxis,
+        info: &ServerInfo,
+        overrides: BTreeMap<i32, String>,
+    ) -> Result<Mapper, String> {
+        Mapper::new(
+            up,
+            info.protocol_version,
+            info.high_res_clock_frequency,
+            overrides,
+        )
     }
 
     /// Keep the counters of an earlier session (a reconnect).
@@ -203,7 +217,10 @@ impl Mapper {
     }
 
     pub fn name_of(&self, id: i32) -> Option<&str> {
-        self.overrides.get(&id).or_else(|| self.model.get(&id)).map(String::as_str)
+        self.overrides
+            .get(&id)
+            .or_else(|| self.model.get(&id))
+            .map(String::as_str)
     }
 
     /// Take the rigid-body names of a model definition (names Skein cannot carry are
@@ -258,7 +275,7 @@ impl Mapper {
     /// One decoded frame as a `MocapFrame`, and the bodies left out of it.
     pub fn frame(&mut self, f: &FrameOfData) -> Result<(MocapFrame, Vec<BadBody>), String> {
         let t = f.timing.timestamp;
-        if !t.is_finite() || t < 0.0 || t > 1e12 {
+        if !(0.0..=1e12).contains(&t) {
             return Err(format!("frame {}: timestamp {t}", f.frame_number));
         }
         let mut bodies: Vec<MocapBody> = Vec::with_capacity(f.rigid_bodies.len());
@@ -336,7 +353,7 @@ pub struct LogGate(u64);
 impl LogGate {
     pub fn should_log(&mut self) -> bool {
         self.0 += 1;
-        self.0 <= 5 || self.0 % 1000 == 0
+        self.0 <= 5 || self.0.is_multiple_of(1000)
     }
     pub fn count(&self) -> u64 {
         self.0
@@ -353,7 +370,11 @@ mod tests {
         let [x, y, z, w] = q;
         let u = [x, y, z];
         let cross = |a: [f64; 3], b: [f64; 3]| {
-            [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
         };
         let t = cross(u, v).map(|c| 2.0 * c);
         let ut = cross(u, t);
@@ -372,10 +393,20 @@ mod tests {
     #[test]
     fn y_up_positions_turn_about_x_and_z_up_passes_through() {
         // A body 1.2 m above Motive's floor, 0.5 m along Motive's +x and 0.3 m along +z.
-        assert_eq!(position(UpAxis::Y, [0.5, 1.2, 0.3]), [0.5, -0.3, 1.2].map(|x: f64| x as f32 as f64));
-        assert_eq!(position(UpAxis::Z, [0.5, 1.2, 0.3]), [0.5f32 as f64, 1.2f32 as f64, 0.3f32 as f64]);
+        assert_eq!(
+            position(UpAxis::Y, [0.5, 1.2, 0.3]),
+            [0.5, -0.3, 1.2].map(|x: f64| x as f32 as f64)
+        );
+        assert_eq!(
+            position(UpAxis::Z, [0.5, 1.2, 0.3]),
+            [0.5f32 as f64, 1.2f32 as f64, 0.3f32 as f64]
+        );
         // Right-handed: x cross y = z survives the turn.
-        let (x, y, z) = (y_to_z([1.0, 0.0, 0.0]), y_to_z([0.0, 1.0, 0.0]), y_to_z([0.0, 0.0, 1.0]));
+        let (x, y, z) = (
+            y_to_z([1.0, 0.0, 0.0]),
+            y_to_z([0.0, 1.0, 0.0]),
+            y_to_z([0.0, 0.0, 1.0]),
+        );
         assert_eq!(x, [1.0, 0.0, 0.0]);
         assert_eq!(y, [0.0, 0.0, 1.0], "Motive's up is Skein's up");
         assert_eq!(z, [0.0, -1.0, 0.0]);
@@ -387,7 +418,10 @@ mod tests {
         // Yaw th about Motive's Y (up) axis, scalar last.
         let q_motive = [0.0, (th / 2.0).sin(), 0.0, (th / 2.0).cos()].map(|x| x as f32);
         let q = quaternion(UpAxis::Y, q_motive);
-        assert!(close(&q, &[0.0, 0.0, (th / 2.0).sin(), (th / 2.0).cos()]), "{q:?}");
+        assert!(
+            close(&q, &[0.0, 0.0, (th / 2.0).sin(), (th / 2.0).cos()]),
+            "{q:?}"
+        );
         let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1])).atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
         assert!((yaw - th).abs() < 1e-6, "yaw {yaw}");
     }
@@ -405,7 +439,11 @@ mod tests {
             let convert_then_rotate = rotate(qz, y_to_z(v));
             assert!(close(&motive_then_convert, &convert_then_rotate), "{v:?}");
         }
-        assert_eq!(quaternion(UpAxis::Z, qm), qm64, "z up: untouched, (x, y, z, w) kept");
+        assert_eq!(
+            quaternion(UpAxis::Z, qm),
+            qm64,
+            "z up: untouched, (x, y, z, w) kept"
+        );
     }
 
     #[test]
@@ -420,10 +458,18 @@ mod tests {
             params: 1,
         };
         let b = body(UpAxis::Z, "cf1", &rb).unwrap();
-        assert!(close(&b.quaternion, &[s as f64, 0.0, 0.0, s as f64]), "{:?}", b.quaternion);
+        assert!(
+            close(&b.quaternion, &[s as f64, 0.0, 0.0, s as f64]),
+            "{:?}",
+            b.quaternion
+        );
         // x stays x under the Y-up turn.
         let b = body(UpAxis::Y, "cf1", &rb).unwrap();
-        assert!(close(&b.quaternion, &[s as f64, 0.0, 0.0, s as f64]), "{:?}", b.quaternion);
+        assert!(
+            close(&b.quaternion, &[s as f64, 0.0, 0.0, s as f64]),
+            "{:?}",
+            b.quaternion
+        );
     }
 
     #[test]
@@ -473,8 +519,16 @@ mod tests {
     #[test]
     fn real_datagrams_map_to_a_frame_with_names_metadata_and_counters() {
         let server = SyntheticServer::new(Version::V4_1, 10_000_000);
-        let mut m = Mapper::new(UpAxis::Y, Version::V4_1, 10_000_000, BTreeMap::from([(3, "wand".into())])).unwrap();
-        let md = server.model_def_datagram(&model(&[(1, "cf1"), (2, "cf2")])).unwrap();
+        let mut m = Mapper::new(
+            UpAxis::Y,
+            Version::V4_1,
+            10_000_000,
+            BTreeMap::from([(3, "wand".into())]),
+        )
+        .unwrap();
+        let md = server
+            .model_def_datagram(&model(&[(1, "cf1"), (2, "cf2")]))
+            .unwrap();
         assert_eq!(m.datagram(&md), Outcome::Names(2));
         let mut f = server.frame(
             41,
@@ -502,7 +556,10 @@ mod tests {
         assert_eq!(bad, [BadBody::Unknown(9), BadBody::Duplicate("cf1".into())]);
         let c = m.counters;
         assert_eq!((c.datagrams, c.frames, c.model_defs), (2, 1, 1));
-        assert_eq!((c.unknown_bodies, c.duplicate_bodies, c.occluded, c.bad_poses), (1, 1, 1, 0));
+        assert_eq!(
+            (c.unknown_bodies, c.duplicate_bodies, c.occluded, c.bad_poses),
+            (1, 1, 1, 0)
+        );
         // What the bridge publishes passes the sensing service's own checks.
         let bytes = skein_protocol::encode(&frame);
         assert_eq!(skein_protocol::decode::<MocapFrame>(&bytes).unwrap(), frame);
@@ -518,7 +575,10 @@ mod tests {
         for cut in 0..good.len() {
             let o = m.datagram(&good[..cut]);
             assert!(
-                matches!(o, Outcome::Malformed(_) | Outcome::Frame(..) | Outcome::BadFrame(_)),
+                matches!(
+                    o,
+                    Outcome::Malformed(_) | Outcome::Frame(..) | Outcome::BadFrame(_)
+                ),
                 "cut {cut}: {o:?}"
             );
         }
@@ -527,22 +587,43 @@ mod tests {
         let mut junk = vec![7u8, 0, 200, 0];
         junk.extend((0..200u32).map(|i| (i.wrapping_mul(151) % 251) as u8));
         let o = m.datagram(&junk);
-        assert!(matches!(o, Outcome::Malformed(_) | Outcome::Frame(..) | Outcome::BadFrame(_)), "{o:?}");
+        assert!(
+            matches!(
+                o,
+                Outcome::Malformed(_) | Outcome::Frame(..) | Outcome::BadFrame(_)
+            ),
+            "{o:?}"
+        );
         let before = m.counters;
         let mut f = server.frame(8, 1.0, &[PlannedBody::tracked(1, [0.0; 3], [0.0, 0.0, 0.0, 1.0])]);
         f.timing.timestamp = f64::NAN;
-        assert!(matches!(m.datagram(&f.to_datagram(Version::V4_1).unwrap()), Outcome::BadFrame(_)));
+        assert!(matches!(
+            m.datagram(&f.to_datagram(Version::V4_1).unwrap()),
+            Outcome::BadFrame(_)
+        ));
         let nan = server
-            .datagram(9, 1.0, &[PlannedBody::tracked(1, [f32::NAN, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])])
+            .datagram(
+                9,
+                1.0,
+                &[PlannedBody::tracked(
+                    1,
+                    [f32::NAN, 0.0, 0.0],
+                    [0.0, 0.0, 0.0, 1.0],
+                )],
+            )
             .unwrap();
-        let Outcome::Frame(frame, bad) = m.datagram(&nan) else { panic!() };
+        let Outcome::Frame(frame, bad) = m.datagram(&nan) else {
+            panic!()
+        };
         assert!(frame.bodies.is_empty());
         assert_eq!(bad, [BadBody::NonFinite(1)]);
         assert!(m.counters.malformed >= 2);
         assert_eq!(m.counters.bad_frames - before.bad_frames, 1);
         assert_eq!(m.counters.bad_poses - before.bad_poses, 1);
         // Without a clock frequency there is no latency.
-        let Outcome::Frame(frame, _) = m.datagram(&good) else { panic!() };
+        let Outcome::Frame(frame, _) = m.datagram(&good) else {
+            panic!()
+        };
         assert_eq!((frame.frame_number, frame.latency_us), (7, 0));
     }
 

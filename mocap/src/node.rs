@@ -61,7 +61,9 @@ pub fn parse_server(s: &str) -> Result<SocketAddrV4, String> {
     }
     s.parse::<Ipv4Addr>()
         .map(|ip| SocketAddrV4::new(ip, COMMAND_PORT))
-        .map_err(|_| format!("{s:?}: expected an IPv4 address, optionally with :PORT (default {COMMAND_PORT})"))
+        .map_err(|_| {
+            format!("{s:?}: expected an IPv4 address, optionally with :PORT (default {COMMAND_PORT})")
+        })
 }
 
 /// Run until SIGTERM or Ctrl-C; returns the counters.
@@ -184,8 +186,18 @@ fn session(
     let raw = client.into_raw();
     let data = if info.connection.multicast {
         let d = DataClient::bind_multicast(s.interface, info.multicast_group(), info.connection.data_port)
-            .map_err(|e| (m.counters, anyhow!("join {}:{}: {e}", info.multicast_group(), info.connection.data_port)))?;
-        raw.set_nonblocking(true).map_err(|e| (m.counters, anyhow!("{e}")))?;
+            .map_err(|e| {
+                (
+                    m.counters,
+                    anyhow!(
+                        "join {}:{}: {e}",
+                        info.multicast_group(),
+                        info.connection.data_port
+                    ),
+                )
+            })?;
+        raw.set_nonblocking(true)
+            .map_err(|e| (m.counters, anyhow!("{e}")))?;
         Some(d)
     } else {
         None
@@ -197,7 +209,8 @@ fn session(
     let mut last_status: Option<Instant> = None;
     let mut last_refresh = Instant::now();
     let publish_status = |m: &Mapper, connected: bool| {
-        let names: BTreeMap<String, String> = m.names().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        let names: BTreeMap<String, String> =
+            m.names().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
         let doc = json!({
             "server": s.server.to_string(),
             "connected": connected,
@@ -224,23 +237,56 @@ fn session(
         if last_frame.elapsed() > s.silence {
             let _ = raw.send(&command::disconnect_datagram());
             publish_status(&m, false);
-            tracing::warn!(silent_s = s.silence.as_secs_f64(), "no frame from the server: connecting again");
+            tracing::warn!(
+                silent_s = s.silence.as_secs_f64(),
+                "no frame from the server: connecting again"
+            );
             return Ok(m.counters);
         }
         // Model definitions (multicast: the command socket, polled) and frames.
         if let Some(d) = &data {
             for _ in 0..16 {
                 let Ok((n, from)) = raw.recv(&mut buf) else { break };
-                handle(&mut m, &buf[..n], from, server_ip, frames, &raw, &mut last_refresh, &mut last_frame, gates);
+                handle(
+                    &mut m,
+                    &buf[..n],
+                    from,
+                    server_ip,
+                    frames,
+                    &raw,
+                    &mut last_refresh,
+                    &mut last_frame,
+                    gates,
+                );
             }
             let _ = d.set_read_timeout(Some(POLL));
             if let Ok((n, from)) = d.recv(&mut buf) {
-                handle(&mut m, &buf[..n], from, server_ip, frames, &raw, &mut last_refresh, &mut last_frame, gates);
+                handle(
+                    &mut m,
+                    &buf[..n],
+                    from,
+                    server_ip,
+                    frames,
+                    &raw,
+                    &mut last_refresh,
+                    &mut last_frame,
+                    gates,
+                );
             }
         } else {
             let _ = raw.set_read_timeout(Some(POLL.min(KEEPALIVE_PERIOD)));
             if let Ok((n, from)) = raw.recv(&mut buf) {
-                handle(&mut m, &buf[..n], from, server_ip, frames, &raw, &mut last_refresh, &mut last_frame, gates);
+                handle(
+                    &mut m,
+                    &buf[..n],
+                    from,
+                    server_ip,
+                    frames,
+                    &raw,
+                    &mut last_refresh,
+                    &mut last_frame,
+                    gates,
+                );
             }
         }
     }
@@ -275,7 +321,11 @@ fn handle(
             for b in &bad {
                 unknown |= matches!(b, BadBody::Unknown(_));
                 if gates.bodies.should_log() {
-                    tracing::warn!(frame = f.frame_number, count = gates.bodies.count(), "left a body out: {b}");
+                    tracing::warn!(
+                        frame = f.frame_number,
+                        count = gates.bodies.count(),
+                        "left a body out: {b}"
+                    );
                 }
             }
             if unknown && last_refresh.elapsed() >= MODELDEF_REFRESH {
@@ -288,7 +338,11 @@ fn handle(
         Outcome::Names(n) => tracing::info!(bodies = ?m.names(), "model definition: {n} rigid bodies"),
         Outcome::Malformed(e) | Outcome::BadFrame(e) => {
             if gates.malformed.should_log() {
-                tracing::warn!(count = gates.malformed.count(), len = bytes.len(), "dropped a datagram: {e}");
+                tracing::warn!(
+                    count = gates.malformed.count(),
+                    len = bytes.len(),
+                    "dropped a datagram: {e}"
+                );
             }
         }
         Outcome::Other(id) => tracing::debug!(id, "ignored a NatNet message"),
@@ -302,7 +356,10 @@ mod tests {
     #[test]
     fn server_addresses_default_to_motives_command_port() {
         assert_eq!(parse_server("10.0.0.5"), Ok("10.0.0.5:1510".parse().unwrap()));
-        assert_eq!(parse_server("127.0.0.1:4000"), Ok("127.0.0.1:4000".parse().unwrap()));
+        assert_eq!(
+            parse_server("127.0.0.1:4000"),
+            Ok("127.0.0.1:4000".parse().unwrap())
+        );
         assert!(parse_server("motive.local").is_err());
         assert!(parse_server("10.0.0.5:x").is_err());
     }

@@ -211,22 +211,36 @@ fn close(a: &[f64], b: &[f64]) -> bool {
 #[test]
 fn frames_from_a_fake_motive_reach_the_bus_z_up_with_names_and_metadata() {
     let rig = Rig::start("natnet");
-    rig.wait(Duration::from_secs(60), "200 mocap frames on the bus", |s| s.frames.len() >= 200);
-    rig.wait(Duration::from_secs(10), "a status counting the unnamed body", |s| {
-        counter(s, "unknown_bodies") > 0 && counter(s, "published") >= 200
+    rig.wait(Duration::from_secs(60), "200 mocap frames on the bus", |s| {
+        s.frames.len() >= 200
     });
+    rig.wait(
+        Duration::from_secs(10),
+        "a status counting the unnamed body",
+        |s| counter(s, "unknown_bodies") > 0 && counter(s, "published") >= 200,
+    );
     let frames = rig.seen.lock().unwrap().frames.clone();
     let mut occluded = 0;
     for (i, f) in frames.iter().enumerate() {
         assert!(f.frame_number >= FIRST_FRAME as u64, "{f:?}");
         let k = (f.frame_number - FIRST_FRAME as u64) as u32;
         if i > 0 {
-            assert!(f.frame_number > frames[i - 1].frame_number, "frame numbers increase");
+            assert!(
+                f.frame_number > frames[i - 1].frame_number,
+                "frame numbers increase"
+            );
         }
-        assert_eq!(f.timestamp_us, ((10.0 + f64::from(k) / RATE_HZ) * 1e6).round() as u64);
+        assert_eq!(
+            f.timestamp_us,
+            ((10.0 + f64::from(k) / RATE_HZ) * 1e6).round() as u64
+        );
         assert_eq!(f.latency_us, 2500, "mid-exposure to transmit");
         let names: Vec<&str> = f.bodies.iter().map(|b| b.name.as_str()).collect();
-        assert_eq!(names, ["cf1", "cf2", "obstacle"], "MODELDEF names; body 7 has none");
+        assert_eq!(
+            names,
+            ["cf1", "cf2", "obstacle"],
+            "MODELDEF names; body 7 has none"
+        );
 
         // Motive (x, y, z), y up -> Skein (x, -z, y), z up.
         let [x, y, z] = cf1_position(k).map(f64::from);
@@ -235,10 +249,17 @@ fn frames_from_a_fake_motive_reach_the_bus_z_up_with_names_and_metadata() {
         assert_eq!(cf1.position, [x, -z, y], "frame {k}");
         assert!((cf1.position[2] - 0.7).abs() < 1e-6, "0.7 m up is z = 0.7");
         let half = f64::from(YAW) / 2.0;
-        assert!(close(&cf1.quaternion, &[0.0, 0.0, half.sin(), half.cos()]), "{:?}", cf1.quaternion);
+        assert!(
+            close(&cf1.quaternion, &[0.0, 0.0, half.sin(), half.cos()]),
+            "{:?}",
+            cf1.quaternion
+        );
         let [qx, qy, qz, qw] = cf1.quaternion;
         let yaw = (2.0 * (qw * qz + qx * qy)).atan2(1.0 - 2.0 * (qy * qy + qz * qz));
-        assert!((yaw - f64::from(YAW)).abs() < 1e-6, "the yaw about Motive's up is the yaw about z");
+        assert!(
+            (yaw - f64::from(YAW)).abs() < 1e-6,
+            "the yaw about Motive's up is the yaw about z"
+        );
 
         let cf2 = &f.bodies[1];
         assert_eq!(cf2.occluded, cf2_dropped_out(k), "frame {k}: {cf2:?}");
@@ -261,13 +282,22 @@ fn frames_from_a_fake_motive_reach_the_bus_z_up_with_names_and_metadata() {
     let stats = rig.fake.stats();
     assert_eq!(stats.connects, 1, "{stats:?}");
     assert!(stats.modeldef_requests >= 1, "{stats:?}");
-    assert!(stats.keepalives >= 1, "unicast: the bridge keeps the stream alive: {stats:?}");
+    assert!(
+        stats.keepalives >= 1,
+        "unicast: the bridge keeps the stream alive: {stats:?}"
+    );
     let s = rig.seen.lock().unwrap();
     let status = s.status.as_ref().unwrap();
     assert_eq!(status["connected"], true);
     assert_eq!(status["natnet"], "4.1.0.0");
     assert_eq!(status["bodies"]["1"], "cf1");
-    for c in ["malformed", "bad_poses", "bad_frames", "foreign", "duplicate_bodies"] {
+    for c in [
+        "malformed",
+        "bad_poses",
+        "bad_frames",
+        "foreign",
+        "duplicate_bodies",
+    ] {
         assert_eq!(counter(&s, c), 0, "{c}: {status}");
     }
     assert!(counter(&s, "occluded") >= 15, "{status}");
@@ -276,7 +306,9 @@ fn frames_from_a_fake_motive_reach_the_bus_z_up_with_names_and_metadata() {
 #[test]
 fn garbage_a_nan_pose_and_a_foreign_sender_are_counted_and_the_stream_goes_on() {
     let mut rig = Rig::start("natnet-bad");
-    rig.wait(Duration::from_secs(60), "the first frames", |s| s.frames.len() >= 20);
+    rig.wait(Duration::from_secs(60), "the first frames", |s| {
+        s.frames.len() >= 20
+    });
 
     // Garbage from the server's own address (it passes the bridge's source check).
     for i in 0..40u8 {
@@ -291,7 +323,15 @@ fn garbage_a_nan_pose_and_a_foreign_sender_are_counted_and_the_stream_goes_on() 
     }
     // A NaN pose for a known body.
     let nan = server()
-        .datagram(2, 1.0, &[PlannedBody::tracked(1, [f32::NAN, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])])
+        .datagram(
+            2,
+            1.0,
+            &[PlannedBody::tracked(
+                1,
+                [f32::NAN, 0.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            )],
+        )
         .unwrap();
     rig.fake.inject(&nan).unwrap();
     // Another host on the loopback network.
@@ -305,13 +345,20 @@ fn garbage_a_nan_pose_and_a_foreign_sender_are_counted_and_the_stream_goes_on() 
     rig.wait(Duration::from_secs(20), "the stream goes on", |s| {
         counter(s, "published") >= before + 50
     });
-    assert!(rig.bridge.0.try_wait().unwrap().is_none(), "the bridge is still running");
+    assert!(
+        rig.bridge.0.try_wait().unwrap().is_none(),
+        "the bridge is still running"
+    );
     {
         let s = rig.seen.lock().unwrap();
         // The NaN frame went out without its bad body; every frame on the bus decoded and
         // none carries a NaN.
         assert_eq!(s.undecodable, 0);
-        let nan_frame = s.frames.iter().find(|f| f.frame_number == 2).expect("the NaN frame, without the body");
+        let nan_frame = s
+            .frames
+            .iter()
+            .find(|f| f.frame_number == 2)
+            .expect("the NaN frame, without the body");
         assert!(nan_frame.bodies.is_empty(), "{nan_frame:?}");
         assert!(s
             .frames
@@ -324,7 +371,9 @@ fn garbage_a_nan_pose_and_a_foreign_sender_are_counted_and_the_stream_goes_on() 
     unsafe {
         libc::kill(rig.bridge.0.id() as i32, libc::SIGTERM);
     }
-    let ok = wait_until(Duration::from_secs(20), || rig.bridge.0.try_wait().ok().flatten().is_some());
+    let ok = wait_until(Duration::from_secs(20), || {
+        rig.bridge.0.try_wait().ok().flatten().is_some()
+    });
     assert!(ok, "the bridge did not stop on SIGTERM");
     assert!(rig.bridge.0.wait().unwrap().success());
     let log = std::fs::read_to_string(rig.dir.join("bridge.log")).unwrap();
