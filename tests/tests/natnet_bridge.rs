@@ -11,7 +11,7 @@
 //!   another host are counted (on `mocap/status`), logged only a few times, and the
 //!   stream goes on; SIGTERM ends the bridge cleanly with its counters in the log.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -19,7 +19,7 @@ use skein_bus::zenoh;
 use skein_deploy::acl::{Role, Secrets, USERS_FILE};
 use skein_mocap::fake::{FakeMotive, Script, CLOCK_HZ};
 use skein_mocap::natnet::{DataSet, ModelDef, PlannedBody, RigidBodyDef, SyntheticServer, Version};
-use skein_protocol::{decode, Keys, MocapFrame};
+use skein_protocol::{decode, Keys, MocapFrame, Sensing, SensingStatus};
 use skein_tests::*;
 use zenoh::Wait;
 
@@ -98,13 +98,25 @@ struct Rig {
     seen: Arc<Mutex<Seen>>,
     fake: FakeMotive,
     bridge: KillOnDrop,
-    _observer: zenoh::Session,
+    observer: zenoh::Session,
+    keys: Keys,
+    _others: Vec<KillOnDrop>,
     _rt: tokio::runtime::Runtime,
     _router: KillOnDrop,
 }
 
 impl Rig {
     fn start(name: &str) -> Rig {
+        Rig::start_with(name, &[], |_, _, _| Vec::new())
+    }
+
+    /// `extra`: more bridge arguments; `more` starts other processes given the router's
+    /// endpoint and the logins.
+    fn start_with(
+        name: &str,
+        extra: &[&str],
+        more: impl FnOnce(&Path, &str, &Secrets) -> Vec<KillOnDrop>,
+    ) -> Rig {
         let dir = scratch(name);
         let keys = Keys::new(name).unwrap();
         let sdir = dir.join("secrets");
@@ -148,8 +160,9 @@ impl Rig {
             .wait()
             .unwrap();
 
+        let others = more(&dir, &ep, &secrets);
         let fake = FakeMotive::start(model(), RATE_HZ, script()).unwrap();
-        let args = strings(&[
+        let mut args = strings(&[
             "--connect",
             &ep,
             "--swarm",
@@ -161,6 +174,7 @@ impl Rig {
             "--status-period-s",
             "0.1",
         ]);
+        args.extend(strings(extra));
         let bridge = spawn_logged(
             &bin("skein-natnet"),
             &args,
@@ -172,7 +186,9 @@ impl Rig {
             seen,
             fake,
             bridge,
-            _observer: observer,
+            observer,
+            keys,
+            _others: others,
             _rt: rt,
             _router: router,
         }
@@ -382,4 +398,122 @@ fn garbage_a_nan_pose_and_a_foreign_sender_are_counted_and_the_stream_goes_on() 
     // 84 malformed datagrams, logged the first five times only.
     let logged = log.lines().filter(|l| l.contains("dropped a datagram")).count();
     assert_eq!(logged, 5, "{log}");
+}
+
+/// The bridge's frames through the unchanged sensing service: `skein-sensing` (its own
+/// login, real time) turns them into each agent's measurement. The obstacle is renamed
+/// `cf3` with `--body`, so three agents are tracked: cf1 (moving, yawed), cf2 (static, out
+/// every tenth frame) and cf3 (static).
+#[test]
+fn skein_sensing_measures_from_the_bridges_frames_unchanged() {
+    let rig = Rig::start_with("natnet-sensing", &["--body", "3=cf3"], |dir, ep, secrets| {
+        std::fs::write(
+            dir.join("f.toml"),
+            "name='t'\npoints=[[0,0,0],[1,0,0],[0,1,0]]\ngraph='complete'\n",
+        )
+        .unwrap();
+        let scenario = dir.join("s.toml");
+        std::fs::write(
+            &scenario,
+            "formation='f.toml'\nduration_s=10\nseed=1\n[start]\npositions=[[0,0,0],[1,0,0],[2,0,0]]\n\
+             [vehicle]\nmax_speed=0.5\nradius=0.1\n[sensing]\nsource='vicon'\n[clock]\nmode='realtime'\n",
+        )
+        .unwrap();
+        let args = strings(&[
+            "--connect",
+            ep,
+            "--swarm",
+            "natnet-sensing",
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--clock",
+            "realtime",
+        ]);
+        vec![spawn_logged(
+            &bin("skein-sensing"),
+            &args,
+            &login_env(secrets.credentials(Role::Sensing)),
+            &dir.join("sensing.log"),
+        )]
+    });
+    let measured: Arc<Mutex<Vec<Sensing>>> = Arc::default();
+    let status: Arc<Mutex<Option<SensingStatus>>> = Arc::default();
+    let m = measured.clone();
+    rig.observer
+        .declare_subscriber(format!("{}/agent/*/sensing", rig.keys.prefix()))
+        .callback(move |s| {
+            if let Ok(x) = decode::<Sensing>(&s.payload().to_bytes()) {
+                m.lock().unwrap().push(x);
+            }
+        })
+        .background()
+        .wait()
+        .unwrap();
+    let st = status.clone();
+    rig.observer
+        .declare_subscriber(rig.keys.sensing_status())
+        .callback(move |s| {
+            if let Ok(x) = decode::<SensingStatus>(&s.payload().to_bytes()) {
+                *st.lock().unwrap() = Some(x);
+            }
+        })
+        .background()
+        .wait()
+        .unwrap();
+    let full = |a: u32| {
+        move |v: &Vec<Sensing>| {
+            v.iter()
+                .filter(|s| s.agent == a && s.neighbors.len() == 2)
+                .count()
+                >= 20
+        }
+    };
+    let ok = wait_until(Duration::from_secs(60), || {
+        let v = measured.lock().unwrap();
+        (0..3).all(|a| full(a)(&v))
+    });
+    assert!(
+        ok,
+        "every agent measured both neighbours 20 times; logs in {}",
+        rig.dir.display()
+    );
+    let ok = wait_until(Duration::from_secs(20), || {
+        status
+            .lock()
+            .unwrap()
+            .is_some_and(|s| s.frames >= 100 && s.occluded > 0)
+    });
+    assert!(ok, "sensing status: {:?}", status.lock().unwrap());
+
+    // Z up, metres: cf2 (Motive (-0.5, 1.1, 1.0)) and cf3 (Motive (0, 0.05, 0)) are at
+    // (-0.5, -1.0, 1.1) and (0, 0, 0.05); cf2 has no yaw, so agent 1 sees cf3 at exactly
+    // the difference, in its level frame.
+    let z_up = |p: [f32; 3]| [f64::from(p[0]), -f64::from(p[2]), f64::from(p[1])];
+    let (p1_z, p2, p3) = (
+        f64::from(cf1_position(0)[1]),
+        z_up(CF2_POSITION),
+        z_up(OBSTACLE_POSITION),
+    );
+    let v = measured.lock().unwrap();
+    for s in v.iter() {
+        for n in &s.neighbors {
+            match (s.agent, n.id) {
+                (1, 2) => assert!(
+                    close(&n.rel, &[p3[0] - p2[0], p3[1] - p2[1], p3[2] - p2[2]]),
+                    "{s:?}"
+                ),
+                // cf1 flies 0.7 m up: heights are exact whatever its yaw.
+                (0, 1) => assert!((n.rel[2] - (p2[2] - p1_z)).abs() < 1e-6, "{s:?}"),
+                (0, 2) => assert!((n.rel[2] - (p3[2] - p1_z)).abs() < 1e-6, "{s:?}"),
+                _ => {}
+            }
+        }
+    }
+    drop(v);
+    let s = status.lock().unwrap().unwrap();
+    assert_eq!((s.frames_malformed, s.unknown_bodies), (0, 0), "{s:?}");
+    assert!(
+        s.occluded > 0,
+        "cf2's dropouts reach the sensing service as occlusion: {s:?}"
+    );
 }
