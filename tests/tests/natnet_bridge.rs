@@ -100,8 +100,10 @@ struct Rig {
     bridge: KillOnDrop,
     observer: zenoh::Session,
     keys: Keys,
+    secrets: Secrets,
+    endpoint: String,
     _others: Vec<KillOnDrop>,
-    _rt: tokio::runtime::Runtime,
+    rt: tokio::runtime::Runtime,
     _router: KillOnDrop,
 }
 
@@ -188,8 +190,10 @@ impl Rig {
             bridge,
             observer,
             keys,
+            secrets,
+            endpoint: ep,
             _others: others,
-            _rt: rt,
+            rt,
             _router: router,
         }
     }
@@ -515,5 +519,65 @@ fn skein_sensing_measures_from_the_bridges_frames_unchanged() {
     assert!(
         s.occluded > 0,
         "cf2's dropouts reach the sensing service as occlusion: {s:?}"
+    );
+}
+
+/// The router lets the `mocap` login put under `mocap/**` and nowhere else: each round the
+/// test, logged in as `mocap`, puts on other roles' keys and on `**`, then on a marker under
+/// `mocap/`; the observer (which may receive everything) sees every marker and nothing else
+/// from it. Same session, same priority: a put the router let through would arrive before
+/// the marker that follows it.
+#[test]
+fn the_mocap_login_may_publish_only_under_mocap() {
+    let rig = Rig::start("natnet-acl");
+    rig.wait(
+        Duration::from_secs(60),
+        "the bridge's frames (its login works)",
+        |s| s.frames.len() >= 10,
+    );
+    let p = rig.keys.prefix().to_owned();
+    let seen: Arc<Mutex<Vec<String>>> = Arc::default();
+    let k = seen.clone();
+    rig.observer
+        .declare_subscriber(format!("{p}/**"))
+        .callback(move |s| {
+            let key = s.key_expr().as_str().to_owned();
+            if key.ends_with("/forged") || key.contains("/marker") || !key.contains("/mocap/") {
+                k.lock().unwrap().push(key);
+            }
+        })
+        .background()
+        .wait()
+        .unwrap();
+    let mut b = skein_bus::BusArgs::local(&rig.endpoint, "natnet-acl");
+    b.credentials = Some(rig.secrets.credentials(Role::Mocap));
+    let mocap = rig.rt.block_on(b.open()).unwrap();
+    let forbidden = [
+        rig.keys.sensing(0),
+        rig.keys.cmd_vel(0),
+        rig.keys.operator(),
+        rig.keys.world_state(),
+        rig.keys.sensing_status(),
+        rig.keys.radio_telemetry(0),
+        format!("{p}/forged"),
+        format!("{p}/**"),
+    ];
+    const ROUNDS: usize = 10;
+    for i in 0..ROUNDS {
+        for key in &forbidden {
+            mocap.put(key.as_str(), b"forged".to_vec()).wait().unwrap();
+        }
+        let marker = format!("{p}/mocap/marker/{i}");
+        mocap.put(marker.as_str(), b"marker".to_vec()).wait().unwrap();
+        let ok = wait_until(Duration::from_secs(10), || seen.lock().unwrap().contains(&marker));
+        assert!(ok, "marker {i} (mocap/** is the role's own) not received");
+    }
+    let keys = seen.lock().unwrap().clone();
+    let markers = keys.iter().filter(|k| k.contains("/mocap/marker/")).count();
+    assert_eq!(markers, ROUNDS);
+    let leaked: Vec<&String> = keys.iter().filter(|k| !k.contains("/mocap/marker/")).collect();
+    assert!(
+        leaked.is_empty(),
+        "the router let these through from the mocap login: {leaked:?}"
     );
 }
