@@ -581,3 +581,27 @@ fn the_mocap_login_may_publish_only_under_mocap() {
         "the router let these through from the mocap login: {leaked:?}"
     );
 }
+
+/// Bad settings are refused before anything connects: exit 2, one line.
+#[test]
+fn bad_settings_are_refused_with_one_line() {
+    for args in [
+        &["--server", "motive.local"][..],
+        &["--server", "10.0.0.5:x"],
+        &["--server", "127.0.0.1", "--silence-s", "0"],
+        &["--server", "127.0.0.1", "--body", "1=cf1", "--body", "1=cf2"],
+    ] {
+        let out = run_with_deadline(
+            std::process::Command::new(bin("skein-natnet")).args(args),
+            Duration::from_secs(20),
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: one line: {err}");
+    }
+    let out = run_with_deadline(
+        std::process::Command::new(bin("skein-natnet")).args(["--server", "127.0.0.1", "--body", "cf1"]),
+        Duration::from_secs(20),
+    );
+    assert_eq!(out.status.code(), Some(2), "clap refuses a --body without ID=");
+}
