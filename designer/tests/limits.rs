@@ -6,40 +6,15 @@
 
 use std::time::Duration;
 
-use nalgebra::DMatrix;
+mod common;
+use common::{kernel, Lcg};
 use skein_config::Formation;
 use skein_designer::{design, Design, DesignError, DesignOptions, Method, MIN_LAMBDA};
 
-fn lcg(state: &mut u64) -> f64 {
-    *state = state
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-}
-
 /// 30 random points in a 4 x 4 x 2 box with their 6 nearest neighbours.
 fn formation() -> Formation {
-    let mut s = 7u64;
-    let pts: Vec<[f64; 3]> = (0..30)
-        .map(|_| [2.0 * lcg(&mut s), 2.0 * lcg(&mut s), lcg(&mut s)])
-        .collect();
+    let pts = Lcg(7).points(30);
     Formation::knn("rand30-knn6", pts, 6).unwrap()
-}
-
-/// range(N), interleaved: translations, rotation about z, xy scale, z scale.
-fn kernel(points: &[[f64; 3]]) -> DMatrix<f64> {
-    let n = points.len();
-    DMatrix::from_fn(3 * n, 6, |row, col| {
-        let ([x, y, z], k) = (points[row / 3], row % 3);
-        let cols = [[x, y, 0.0], [-y, x, 0.0], [0.0, 0.0, z]];
-        if col < 3 {
-            cols[col][k]
-        } else if col - 3 == k {
-            1.0
-        } else {
-            0.0
-        }
-    })
 }
 
 /// lambda_min of the assembled gain after the independent checks: Ar N = 0, the 3n - 6

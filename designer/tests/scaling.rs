@@ -5,23 +5,14 @@
 //! `cargo test --release -p skein-designer --test scaling -- --ignored --nocapture`
 //! (`SIZES=200,500` picks the interior-point sizes of the second).
 
-use nalgebra::DMatrix;
+mod common;
+use common::{kernel, Lcg};
 use skein_config::Formation;
 use skein_designer::{design, Design, DesignOptions, Method};
 
-fn lcg(state: &mut u64) -> f64 {
-    *state = state
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-}
-
 /// n random points in a 4 x 4 x 2 box, each joined to its k nearest neighbours.
 fn knn_formation(n: usize, k: usize, seed: u64) -> Formation {
-    let mut s = seed;
-    let pts: Vec<[f64; 3]> = (0..n)
-        .map(|_| [2.0 * lcg(&mut s), 2.0 * lcg(&mut s), lcg(&mut s)])
-        .collect();
+    let pts = Lcg(seed).points(n);
     let mut edges = std::collections::BTreeSet::new();
     for i in 0..n {
         let mut d: Vec<(f64, usize)> = (0..n)
@@ -35,23 +26,6 @@ fn knn_formation(n: usize, k: usize, seed: u64) -> Formation {
     }
     let edges: Vec<[usize; 2]> = edges.into_iter().collect();
     Formation::new(&format!("rand{n}-knn{k}"), pts, &edges).unwrap()
-}
-
-/// range(N) for a non-planar formation, interleaved (x1, y1, z1, x2, ...): the three
-/// translations, rotation about z, xy scale and z scale.
-fn kernel(points: &[[f64; 3]]) -> DMatrix<f64> {
-    let n = points.len();
-    DMatrix::from_fn(3 * n, 6, |row, col| {
-        let ([x, y, z], k) = (points[row / 3], row % 3);
-        let cols = [[x, y, 0.0], [-y, x, 0.0], [0.0, 0.0, z]];
-        if col < 3 {
-            cols[col][k]
-        } else if col - 3 == k {
-            1.0
-        } else {
-            0.0
-        }
-    })
 }
 
 /// Design with `method` and check the result without trusting the designer's own checks:

@@ -202,12 +202,17 @@ fn session(
     } else {
         None
     };
-    let server_ip = IpAddr::V4(*s.server.ip());
     let mut buf = vec![0u8; MIN_DATA_BUFFER];
     let mut last_keepalive: Option<Instant> = None;
-    let mut last_frame = Instant::now();
     let mut last_status: Option<Instant> = None;
-    let mut last_refresh = Instant::now();
+    let mut inbox = Inbox {
+        server_ip: IpAddr::V4(*s.server.ip()),
+        frames,
+        raw: &raw,
+        last_refresh: Instant::now(),
+        last_frame: Instant::now(),
+        gates,
+    };
     let publish_status = |m: &Mapper, connected: bool| {
         let names: BTreeMap<String, String> =
             m.names().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
@@ -234,7 +239,7 @@ fn session(
             publish_status(&m, true);
             last_status = Some(Instant::now());
         }
-        if last_frame.elapsed() > s.silence {
+        if inbox.last_frame.elapsed() > s.silence {
             let _ = raw.send(&command::disconnect_datagram());
             publish_status(&m, false);
             tracing::warn!(
@@ -247,105 +252,88 @@ fn session(
         if let Some(d) = &data {
             for _ in 0..16 {
                 let Ok((n, from)) = raw.recv(&mut buf) else { break };
-                handle(
-                    &mut m,
-                    &buf[..n],
-                    from,
-                    server_ip,
-                    frames,
-                    &raw,
-                    &mut last_refresh,
-                    &mut last_frame,
-                    gates,
-                );
+                inbox.take(&mut m, &buf[..n], from);
             }
             let _ = d.set_read_timeout(Some(POLL));
             if let Ok((n, from)) = d.recv(&mut buf) {
-                handle(
-                    &mut m,
-                    &buf[..n],
-                    from,
-                    server_ip,
-                    frames,
-                    &raw,
-                    &mut last_refresh,
-                    &mut last_frame,
-                    gates,
-                );
+                inbox.take(&mut m, &buf[..n], from);
             }
         } else {
             let _ = raw.set_read_timeout(Some(POLL.min(KEEPALIVE_PERIOD)));
             if let Ok((n, from)) = raw.recv(&mut buf) {
-                handle(
-                    &mut m,
-                    &buf[..n],
-                    from,
-                    server_ip,
-                    frames,
-                    &raw,
-                    &mut last_refresh,
-                    &mut last_frame,
-                    gates,
-                );
+                inbox.take(&mut m, &buf[..n], from);
             }
         }
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn handle(
-    m: &mut Mapper,
-    bytes: &[u8],
-    from: SocketAddr,
+/// Where a session's datagrams go, and what taking them in keeps track of.
+struct Inbox<'a, 'p> {
     server_ip: IpAddr,
-    frames: &Publisher<'_>,
-    raw: &RawCommandClient,
-    last_refresh: &mut Instant,
-    last_frame: &mut Instant,
-    gates: &mut Gates,
-) {
-    if from.ip() != server_ip {
-        m.counters.foreign += 1;
-        if gates.foreign.should_log() {
-            tracing::warn!(%from, count = gates.foreign.count(), "ignored a datagram from another host than the server");
-        }
-        return;
-    }
-    match m.datagram(bytes) {
-        Outcome::Frame(f, bad) => {
-            *last_frame = Instant::now();
-            if frames.put(encode(&f)).wait().is_ok() {
-                m.counters.published += 1;
+    frames: &'a Publisher<'p>,
+    raw: &'a RawCommandClient,
+    /// The last model-definition request (sent again at most every `MODELDEF_REFRESH`).
+    last_refresh: Instant,
+    /// The last frame taken in (silence means connecting again).
+    last_frame: Instant,
+    gates: &'a mut Gates,
+}
+
+impl Inbox<'_, '_> {
+    /// One datagram from `from`: a frame is published, model definitions rename bodies,
+    /// anything else is counted.
+    fn take(&mut self, m: &mut Mapper, bytes: &[u8], from: SocketAddr) {
+        let Inbox {
+            server_ip,
+            frames,
+            raw,
+            last_refresh,
+            last_frame,
+            gates,
+        } = self;
+        if from.ip() != *server_ip {
+            m.counters.foreign += 1;
+            if gates.foreign.should_log() {
+                tracing::warn!(%from, count = gates.foreign.count(), "ignored a datagram from another host than the server");
             }
-            let mut unknown = false;
-            for b in &bad {
-                unknown |= matches!(b, BadBody::Unknown(_));
-                if gates.bodies.should_log() {
+            return;
+        }
+        match m.datagram(bytes) {
+            Outcome::Frame(f, bad) => {
+                *last_frame = Instant::now();
+                if frames.put(encode(&f)).wait().is_ok() {
+                    m.counters.published += 1;
+                }
+                let mut unknown = false;
+                for b in &bad {
+                    unknown |= matches!(b, BadBody::Unknown(_));
+                    if gates.bodies.should_log() {
+                        tracing::warn!(
+                            frame = f.frame_number,
+                            count = gates.bodies.count(),
+                            "left a body out: {b}"
+                        );
+                    }
+                }
+                if unknown && last_refresh.elapsed() >= MODELDEF_REFRESH {
+                    *last_refresh = Instant::now();
+                    if let Ok(r) = command::request_modeldef() {
+                        let _ = raw.send(r.as_bytes());
+                    }
+                }
+            }
+            Outcome::Names(n) => tracing::info!(bodies = ?m.names(), "model definition: {n} rigid bodies"),
+            Outcome::Malformed(e) | Outcome::BadFrame(e) => {
+                if gates.malformed.should_log() {
                     tracing::warn!(
-                        frame = f.frame_number,
-                        count = gates.bodies.count(),
-                        "left a body out: {b}"
+                        count = gates.malformed.count(),
+                        len = bytes.len(),
+                        "dropped a datagram: {e}"
                     );
                 }
             }
-            if unknown && last_refresh.elapsed() >= MODELDEF_REFRESH {
-                *last_refresh = Instant::now();
-                if let Ok(r) = command::request_modeldef() {
-                    let _ = raw.send(r.as_bytes());
-                }
-            }
+            Outcome::Other(id) => tracing::debug!(id, "ignored a NatNet message"),
         }
-        Outcome::Names(n) => tracing::info!(bodies = ?m.names(), "model definition: {n} rigid bodies"),
-        Outcome::Malformed(e) | Outcome::BadFrame(e) => {
-            if gates.malformed.should_log() {
-                tracing::warn!(
-                    count = gates.malformed.count(),
-                    len = bytes.len(),
-                    "dropped a datagram: {e}"
-                );
-            }
-        }
-        Outcome::Other(id) => tracing::debug!(id, "ignored a NatNet message"),
     }
 }
 

@@ -253,17 +253,7 @@ fn trajectories(s: &Series, path: &Path, text: bool, view: View) -> DrawResult {
         View::Side => (2, "Trajectories, side view (x-z)", "z (m)"),
     };
     let xy = |p: &[f64; 3]| (p[0], p[ax]);
-    // Equal scales on both axes: one span for both, centred on the data.
-    let all = s.tracks.iter().flatten().chain(&s.ghost).map(xy);
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (x, y) in all {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    let span = (x1 - x0).max(y1 - y0).max(0.5) * 1.15;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (span, cx, cy) = square_around(s.tracks.iter().flatten().chain(&s.ghost).map(xy));
     let (ylo, yhi) = match view {
         // The ground is at z = 0: show it.
         View::Side => ((cy - span / 2.0).min(-0.05), (cy - span / 2.0).min(-0.05) + span),
@@ -313,6 +303,20 @@ fn trajectories(s: &Series, path: &Path, text: bool, view: View) -> DrawResult {
     legend(&mut chart, text)?;
     root.present()?;
     Ok(())
+}
+
+/// A square view around `points` (equal scales on both axes, at least 0.5 m wide, with a
+/// margin): its side and centre.
+fn square_around(points: impl Iterator<Item = (f64, f64)>) -> (f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in points {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    let span = (x1 - x0).max(y1 - y0).max(0.5) * 1.15;
+    (span, (x0 + x1) / 2.0, (y0 + y1) / 2.0)
 }
 
 fn mesh<DB: DrawingBackend, X, Y>(
@@ -435,18 +439,10 @@ pub fn render_maneuvers(csv: &str, dir: &Path) -> anyhow::Result<PathBuf> {
 }
 
 fn draw_maneuvers(rows: &[ManeuverRow], path: &Path, text: bool) -> DrawResult {
-    let pts = rows
-        .iter()
-        .flat_map(|r| std::iter::once(r.centroid).chain(r.reference));
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (x, y) in pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    let span = (x1 - x0).max(y1 - y0).max(0.5) * 1.15;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (span, cx, cy) = square_around(
+        rows.iter()
+            .flat_map(|r| std::iter::once(r.centroid).chain(r.reference)),
+    );
     let root = BitMapBackend::new(path, (860, 860)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut b = ChartBuilder::on(&root);

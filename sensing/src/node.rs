@@ -182,13 +182,7 @@ impl SensingNode {
                         }
                     }
                 }
-                Event::Operator(cmd) => {
-                    if let Err(e) = svc.operator(&cmd) {
-                        tracing::warn!("operator command refused: {e}");
-                    } else {
-                        tracing::info!(action = ?cmd.action, "operator command");
-                    }
-                }
+                Event::Operator(cmd) => take_operator(&mut svc, &cmd),
                 Event::Tick(tick) if !lockstep => {
                     tracing::warn!(
                         step = tick.step,
@@ -229,11 +223,7 @@ impl SensingNode {
                             }
                             Ok(Some(Event::Tick(_))) => {}
                             // An operator command while frames are awaited: take it in now.
-                            Ok(Some(Event::Operator(cmd))) => {
-                                if let Err(e) = svc.operator(&cmd) {
-                                    tracing::warn!("operator command refused: {e}");
-                                }
-                            }
+                            Ok(Some(Event::Operator(cmd))) => take_operator(&mut svc, &cmd),
                             Ok(None) => break,
                             Err(_) => {
                                 tracing::warn!(
@@ -281,4 +271,11 @@ async fn wait_subscribed(p: &zenoh::pubsub::Publisher<'_>, i: usize) {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     tracing::warn!(agent = i, "no subscriber on its sensing key; publishing anyway");
+}
+/// An operator command for the sensing side (a live maneuver), logged either way.
+fn take_operator(svc: &mut SensingService, cmd: &OperatorCmd) {
+    match svc.operator(cmd) {
+        Ok(()) => tracing::info!(action = ?cmd.action, "operator command"),
+        Err(e) => tracing::warn!("operator command refused: {e}"),
+    }
 }

@@ -88,6 +88,57 @@ pub fn skein(args: &[&str], limit: Duration) -> Output {
     run_with_deadline(Command::new(bin("skein")).args(args), limit)
 }
 
+/// `skein ARGS`, which must succeed (its output shown if not).
+pub fn skein_ok(args: &[&str], limit: Duration) -> Output {
+    let o = skein(args, limit);
+    assert!(
+        o.status.success(),
+        "skein {args:?} failed ({:?})\nstdout:\n{}\nstderr:\n{}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// Fly `scenario` twice with `skein run`: as real processes into `dir/processes` (with
+/// `--no-record` and `process_args`), then in this one process into `dir/in-process`
+/// with the gains the first run designed. Both summaries, once the process run is known to
+/// have met every step deadline (otherwise it did not run the lock-step protocol to the
+/// end, and nothing can be compared).
+pub fn fly_both_ways(
+    scenario: &Path,
+    dir: &Path,
+    process_args: &[&str],
+    limit: Duration,
+) -> (serde_json::Value, serde_json::Value) {
+    let (procs, inproc) = (dir.join("processes"), dir.join("in-process"));
+    let s = scenario.to_str().unwrap();
+    let mut args = vec!["run", s, "--out", procs.to_str().unwrap(), "--no-record"];
+    args.extend_from_slice(process_args);
+    skein_ok(&args, limit);
+    let gains = procs.join("gains.json");
+    skein_ok(
+        &[
+            "run",
+            s,
+            "--out",
+            inproc.to_str().unwrap(),
+            "--gains",
+            gains.to_str().unwrap(),
+            "--in-process",
+        ],
+        limit,
+    );
+    let a = read_json(&procs.join("summary.json"));
+    let b = read_json(&inproc.join("summary.json"));
+    assert_eq!(
+        a["late_steps"], 0,
+        "the process run hit a step deadline, so it did not run the protocol to the end: {a:#}"
+    );
+    (a, b)
+}
+
 pub fn run_with_deadline(cmd: &mut Command, limit: Duration) -> Output {
     let mut child = cmd
         .stdout(Stdio::piped())

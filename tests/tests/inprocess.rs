@@ -26,39 +26,14 @@ fn scenario(name: &str, base: &str, extra: &str) -> PathBuf {
     p
 }
 
-fn run(args: &[&str]) -> std::process::Output {
-    let o = skein(args, Duration::from_secs(300));
-    assert!(
-        o.status.success(),
-        "skein {args:?} failed\nstdout:\n{}\nstderr:\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
-
 /// Fly `scenario` both ways; returns both summaries after comparing them.
 fn both_ways(scenario: &Path) -> (serde_json::Value, serde_json::Value) {
     let _g = heavy();
-    let dir = scenario.parent().unwrap();
-    let (procs, inproc) = (dir.join("processes"), dir.join("in-process"));
-    let s = scenario.to_str().unwrap();
-    run(&["run", s, "--out", procs.to_str().unwrap(), "--no-record"]);
-    let gains = procs.join("gains.json");
-    run(&[
-        "run",
-        s,
-        "--out",
-        inproc.to_str().unwrap(),
-        "--gains",
-        gains.to_str().unwrap(),
-        "--in-process",
-    ]);
-    let a = read_json(&procs.join("summary.json"));
-    let b = read_json(&inproc.join("summary.json"));
-    assert_eq!(
-        a["late_steps"], 0,
-        "the process run hit a step deadline, so it did not run the protocol to the end: {a:#}"
+    let (a, b) = fly_both_ways(
+        scenario,
+        scenario.parent().unwrap(),
+        &[],
+        Duration::from_secs(300),
     );
     // Everything but the wall time must agree; final positions to the last bit (JSON
     // prints f64 exactly, round-trippable).

@@ -15,45 +15,12 @@ fn example(name: &str) -> PathBuf {
     root().join("examples/maneuvers").join(name)
 }
 
-fn run(args: &[&str]) {
-    let o = skein(args, Duration::from_secs(600));
-    assert!(
-        o.status.success(),
-        "skein {args:?} failed ({:?})\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// Fly `scenario` as processes and in-process with the same gains; both summaries, after
-/// checking they agree bit for bit.
+/// Fly `scenario` as processes and in-process with the same gains; the process run's
+/// summary, after checking the two agree bit for bit.
 fn both_ways(name: &str, scenario: &Path) -> serde_json::Value {
     let _g = heavy();
     let dir = scratch(name);
-    let (procs, inproc) = (dir.join("processes"), dir.join("in-process"));
-    let s = scenario.to_str().unwrap();
-    run(&[
-        "run",
-        s,
-        "--out",
-        procs.to_str().unwrap(),
-        "--no-record",
-        "--expect-success",
-    ]);
-    let gains = procs.join("gains.json");
-    run(&[
-        "run",
-        s,
-        "--out",
-        inproc.to_str().unwrap(),
-        "--gains",
-        gains.to_str().unwrap(),
-        "--in-process",
-    ]);
-    let a = read_json(&procs.join("summary.json"));
-    let b = read_json(&inproc.join("summary.json"));
-    assert_eq!(a["late_steps"], 0, "{a:#}");
+    let (a, b) = fly_both_ways(scenario, &dir, &["--expect-success"], Duration::from_secs(600));
     for k in [
         "final_positions",
         "landed_positions",
@@ -64,7 +31,7 @@ fn both_ways(name: &str, scenario: &Path) -> serde_json::Value {
     ] {
         assert_eq!(a[k], b[k], "{k} differs between processes and in-process");
     }
-    assert!(procs.join("maneuvers.csv").exists() && inproc.join("maneuvers.csv").exists());
+    assert!(dir.join("processes/maneuvers.csv").exists() && dir.join("in-process/maneuvers.csv").exists());
     a
 }
 
@@ -115,14 +82,17 @@ fn a_moved_turned_and_scaled_pyramid_follows_the_command() {
     let _g = heavy();
     let dir = scratch("maneuver-move");
     let out = dir.join("run");
-    run(&[
-        "run",
-        example("move.toml").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--in-process",
-        "--expect-success",
-    ]);
+    skein_ok(
+        &[
+            "run",
+            example("move.toml").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--in-process",
+            "--expect-success",
+        ],
+        Duration::from_secs(600),
+    );
     let s = read_json(&out.join("summary.json"));
     every_phase_settled(&s, &["translate", "rotate", "scale", "translate"]);
     let m = s["maneuvers"].as_array().unwrap();

@@ -3,6 +3,7 @@
 //! only some of it.
 #![allow(dead_code)]
 
+use nalgebra::DMatrix;
 use skein_config::Formation;
 use skein_designer::{design, Design, DesignOptions, Method, Normalisation};
 
@@ -59,4 +60,21 @@ pub fn run(f: &Formation, o: &DesignOptions) -> Design {
     let d = design(f, o).unwrap_or_else(|e| panic!("{}: {e}", f.name));
     eprintln!("{}\n", d.report);
     d
+}
+
+/// range(N) for a non-planar formation, interleaved (x1, y1, z1, x2, ...): the three
+/// translations, rotation about z, xy scale and z scale.
+pub fn kernel(points: &[[f64; 3]]) -> DMatrix<f64> {
+    let n = points.len();
+    DMatrix::from_fn(3 * n, 6, |row, col| {
+        let ([x, y, z], k) = (points[row / 3], row % 3);
+        let cols = [[x, y, 0.0], [-y, x, 0.0], [0.0, 0.0, z]];
+        if col < 3 {
+            cols[col][k]
+        } else if col - 3 == k {
+            1.0
+        } else {
+            0.0
+        }
+    })
 }
