@@ -1,14 +1,15 @@
 //! One agent without the bus: a measurement's bytes in, the command to send out. The
 //! process ([`crate::node`]) calls this from its subscriber callback; the in-process mode
-//! (`skein-harness`) calls it directly with the same bytes. Both run the same intake
-//! checks, the same law, the same avoidance and the same gridlock watch, so the two modes
-//! agree bit for bit.
+//! (`skein-harness`) hands it the decoded measurement itself ([`AgentCore::on_sensing`]),
+//! which is what decoding its bytes gives back exactly. Both run the same intake checks,
+//! the same law, the same avoidance and the same gridlock watch, so the two modes agree
+//! bit for bit.
 
 use std::path::Path;
 use std::time::Instant;
 
 use skein_config::{AgentConfig, ConfigError, GainsFile};
-use skein_protocol::{cmd_flags, AgentStatus, CmdVel};
+use skein_protocol::{cmd_flags, AgentStatus, CmdVel, Sensing};
 
 use crate::avoid::{climb_out, AvoidOptions, Mode};
 use crate::control::{Controller, LawOptions};
@@ -105,9 +106,21 @@ impl AgentCore {
 
     /// One measurement (its bytes as received, at `now`): checked, then answered.
     pub fn on_measurement(&mut self, bytes: &[u8], now: Instant) -> Result<Reply, Dropped> {
-        let s = match self.intake.accept(bytes, now, &self.controller)? {
+        let a = self.intake.accept(bytes, now, &self.controller)?;
+        Ok(self.on_accepted(a))
+    }
+
+    /// [`AgentCore::on_measurement`] for a measurement handed over in memory (the
+    /// in-process mode): the same checks and the same command as for its bytes.
+    pub fn on_sensing(&mut self, s: Sensing, now: Instant) -> Result<Reply, Dropped> {
+        let a = self.intake.accept_sensing(s, now, &self.controller)?;
+        Ok(self.on_accepted(a))
+    }
+
+    fn on_accepted(&mut self, a: Accepted) -> Reply {
+        let s = match a {
             Accepted::New(s) => s,
-            Accepted::Repeat => return Ok(Reply::Repeat),
+            Accepted::Repeat => return Reply::Repeat,
         };
         let mut cmd = self.controller.step_directed(&s.neighbors, &s.directive);
         // `escape = "climb"` needs how long avoidance has held this agent, which only the
@@ -145,13 +158,13 @@ impl AgentCore {
         }
         c.blocked_for_s = self.watch.blocked_for_s(s.stamp_ns);
         c.gridlocked = self.watch.gridlocked();
-        Ok(Reply::Command(CmdVel {
+        Reply::Command(CmdVel {
             agent: self.id,
             seq: s.seq,
             stamp_ns: s.stamp_ns,
             vel: cmd.vel,
             flags: cmd.flags,
-        }))
+        })
     }
 }
 
@@ -218,6 +231,37 @@ mod tests {
         assert_eq!(a.counters().repeats, 1);
         assert!(a.on_measurement(&m[..m.len() - 3], now).is_err(), "truncated");
         assert_eq!(a.counters().dropped_malformed, 1);
+    }
+
+    /// The in-process mode's way in: the same command as for the bytes, and the same
+    /// refusals and counters for what decoding would have refused.
+    #[test]
+    fn a_measurement_in_memory_is_checked_and_answered_as_its_bytes_are() {
+        let core = || AgentCore::new(&AgentConfig::new(0, "g.json"), gains(), Path::new("g.json")).unwrap();
+        let (mut by_bytes, mut in_memory) = (core(), core());
+        let now = Instant::now();
+        let s = |seq, x: f64| Sensing {
+            directive: Default::default(),
+            agent: 0,
+            seq,
+            stamp_ns: seq * 20_000_000,
+            neighbors: vec![Measurement {
+                id: 1,
+                rel: [x, 0.3, -0.1],
+            }],
+        };
+        for (seq, x) in [(1, 2.0), (2, 1.5), (2, 1.5), (3, f64::NAN), (4, 1e9), (1, 0.7)] {
+            let a = by_bytes.on_measurement(&encode(&s(seq, x)), now);
+            let b = in_memory.on_sensing(s(seq, x), now);
+            assert_eq!(a, b, "seq {seq}, x {x}");
+        }
+        assert_eq!(by_bytes.counters(), in_memory.counters());
+        let c = in_memory.counters();
+        // NaN and 1e9 (beyond the largest magnitude accepted) are refused; seq 1 is old.
+        assert_eq!(
+            (c.answered, c.repeats, c.dropped_invalid, c.dropped_old),
+            (2, 1, 2, 1)
+        );
     }
 
     #[test]

@@ -7,7 +7,7 @@
 
 use std::time::{Duration, Instant};
 
-use skein_protocol::{decode, AgentStatus, DecodeError, Sensing};
+use skein_protocol::{decode, AgentStatus, DecodeError, Sensing, Validate};
 
 use crate::control::Controller;
 
@@ -67,20 +67,49 @@ impl Intake {
         now: Instant,
         controller: &Controller,
     ) -> Result<Accepted, Dropped> {
-        let s = match decode::<Sensing>(bytes) {
-            Ok(s) => s,
-            Err(e) => {
-                match e {
-                    DecodeError::WrongVersion(_) => self.counters.dropped_version += 1,
-                    DecodeError::Invalid(_) => self.counters.dropped_invalid += 1,
-                    _ => self.counters.dropped_malformed += 1,
-                }
-                return Err(Dropped {
-                    kind: e.kind(),
-                    reason: e.to_string(),
-                });
-            }
-        };
+        match decode::<Sensing>(bytes) {
+            Ok(s) => self.accept_checked(s, now, controller),
+            Err(e) => Err(self.drop_undecodable(e)),
+        }
+    }
+
+    /// A measurement handed over in memory, not as bytes (the in-process mode, which
+    /// would otherwise encode and decode it only to get the same values back: postcard
+    /// writes an f64 as its 8 bytes). It passes the checks [`decode`] runs on bytes
+    /// (`Validate`; a valid measurement is always within the size limit, a protocol test
+    /// shows), then the same ones as [`Intake::accept`], with the same counters.
+    pub fn accept_sensing(
+        &mut self,
+        s: Sensing,
+        now: Instant,
+        controller: &Controller,
+    ) -> Result<Accepted, Dropped> {
+        match s.validate() {
+            Ok(()) => self.accept_checked(s, now, controller),
+            Err(reason) => Err(self.drop_undecodable(DecodeError::Invalid(reason))),
+        }
+    }
+
+    fn drop_undecodable(&mut self, e: DecodeError) -> Dropped {
+        match e {
+            DecodeError::WrongVersion(_) => self.counters.dropped_version += 1,
+            DecodeError::Invalid(_) => self.counters.dropped_invalid += 1,
+            _ => self.counters.dropped_malformed += 1,
+        }
+        Dropped {
+            kind: e.kind(),
+            reason: e.to_string(),
+        }
+    }
+
+    /// The checks that need this agent's state: addressee, known vehicles, formations,
+    /// sequence numbers.
+    fn accept_checked(
+        &mut self,
+        s: Sensing,
+        now: Instant,
+        controller: &Controller,
+    ) -> Result<Accepted, Dropped> {
         if s.agent != self.agent {
             self.counters.dropped_invalid += 1;
             return Err(Dropped {

@@ -6,7 +6,8 @@
 //! Every piece is the code the process mode runs, called directly instead of over Zenoh:
 //! the world ([`skein_sim::World`]), the sensing faults and outputs
 //! ([`skein_sim::outputs`]), the sensing service ([`skein_sensing::service`]) and each
-//! agent ([`skein_agent::core::AgentCore`], fed the very bytes it would receive). So for
+//! agent ([`skein_agent::core::AgentCore`], fed the measurement it would receive, in memory
+//! rather than as bytes, through the same checks). So for
 //! the same scenario and seed, a lock-step run here gives bit-identical `final_positions`
 //! and the same summary as `skein run` (`tests/tests/inprocess.rs` checks it), tens of
 //! times faster, with no router and no processes.
@@ -24,7 +25,7 @@ use std::time::{Duration, Instant};
 use skein_agent::core::{AgentCore, Reply};
 use skein_config::scenario::{ClockMode, Fault, OperatorFault};
 use skein_config::{AgentConfig, GainsFile, Scenario};
-use skein_protocol::{decode, encode, encode_into, AgentStatus, MocapFrame, OperatorAction, Phase, Summary};
+use skein_protocol::{decode, encode, AgentStatus, MocapFrame, OperatorAction, Phase, Sensing, Summary};
 use skein_sensing::service::SensingService;
 use skein_sim::faults::SensingFaults;
 use skein_sim::lockstep::{Decision, Lockstep};
@@ -140,9 +141,11 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
     let wall0 = Instant::now();
     // The protocol's clock never moves here: every answer is in before it is polled.
     let now = Duration::ZERO;
-    // Each agent's measurement bytes this step, if it gets one: buffers reused from step
-    // to step (the same bytes `encode` would give, without an allocation per message).
-    let mut bytes: Vec<(bool, Vec<u8>)> = vec![(false, Vec::new()); n];
+    // Each agent's measurement this step, if it gets one. It is handed over in memory,
+    // not as bytes: encoding and decoding it would only give the same values back
+    // (postcard writes an f64 as its 8 bytes), and the agent runs the same checks on it
+    // as on a payload (`AgentCore::on_sensing`).
+    let mut inbox: Vec<Option<Sensing>> = vec![None; n];
 
     while !world.done() {
         let t = world.t_s();
@@ -194,11 +197,11 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
                 .collect();
             proto.begin(k, None, now);
             let (out, tick) = svc.step(k, world.t_ns(), frames.iter());
-            bytes.iter_mut().for_each(|b| b.0 = false);
-            for s in &out {
-                let b = &mut bytes[s.agent as usize];
-                encode_into(s, &mut b.1);
-                b.0 = true;
+            inbox.iter_mut().for_each(|b| *b = None);
+            for s in out {
+                if let Some(b) = inbox.get_mut(s.agent as usize) {
+                    *b = Some(s);
+                }
             }
             if let Some(apply) = proto.sensing_tick(&tick) {
                 for c in &apply {
@@ -209,19 +212,14 @@ pub fn run(scenario: Scenario, gains: &GainsFile, gains_path: &Path) -> Result<O
         } else {
             let delivered = outputs::deliver_direct(&mut world, &mut faults);
             proto.begin(k, Some(outputs::expectations(&delivered)), now);
-            for (b, s) in bytes.iter_mut().zip(&delivered) {
-                b.0 = s.is_some();
-                if let Some(s) = s {
-                    encode_into(s, &mut b.1);
-                }
-            }
+            inbox = delivered;
         }
         let t_wall = Instant::now();
-        for (agent, b) in agents.iter_mut().zip(&bytes) {
-            let (Some(agent), (true, b)) = (agent, b) else {
+        for (agent, s) in agents.iter_mut().zip(inbox.iter_mut()) {
+            let (Some(agent), Some(s)) = (agent, s.take()) else {
                 continue;
             };
-            if let Ok(Reply::Command(c)) = agent.on_measurement(b, t_wall) {
+            if let Ok(Reply::Command(c)) = agent.on_sensing(s, t_wall) {
                 if let Some(c) = proto.answer(&c, false) {
                     world.command(&c);
                 }

@@ -308,6 +308,45 @@ impl Validate for AgentStatus {
 mod tests {
     use super::*;
 
+    /// The in-process mode hands a measurement over in memory and checks it with
+    /// `Validate` alone (skein_agent's `Intake::accept_sensing`). That is the same test
+    /// as decoding its bytes only if no valid measurement can exceed the size limit, nor
+    /// change on the way: the largest valid one (most neighbours, the widest ids and
+    /// sequence numbers, every optional field present) fits, and comes back equal.
+    #[test]
+    fn every_valid_measurement_fits_the_size_limit_and_comes_back_unchanged() {
+        let s = Sensing {
+            agent: u32::MAX,
+            seq: u64::MAX,
+            stamp_ns: u64::MAX,
+            neighbors: (0..MAX_NEIGHBORS as u32)
+                .map(|i| Measurement {
+                    id: u32::MAX - 1 - i,
+                    rel: [-MAX_MAGNITUDE, f64::MIN_POSITIVE / 3.0, -0.0],
+                })
+                .collect(),
+            directive: Directive {
+                formation: u32::MAX,
+                scale: 100.0,
+                goal: Some([MAX_MAGNITUDE, -1e-300, 0.1]),
+                velocity: [0.3, -0.0, 1e-310],
+            },
+        };
+        s.validate().unwrap();
+        let bytes = encode(&s);
+        assert!(bytes.len() <= MAX_MESSAGE_BYTES, "{} bytes", bytes.len());
+        let back: Sensing = decode(&bytes).unwrap();
+        assert_eq!(back, s);
+        // Bit for bit, -0.0 and subnormals included (PartialEq alone would call -0.0 = 0.0).
+        for (a, b) in back.neighbors.iter().zip(&s.neighbors) {
+            assert_eq!(a.rel.map(f64::to_bits), b.rel.map(f64::to_bits));
+        }
+        assert_eq!(
+            back.directive.velocity.map(f64::to_bits),
+            s.directive.velocity.map(f64::to_bits)
+        );
+    }
+
     fn sensing() -> Sensing {
         Sensing {
             directive: Default::default(),
