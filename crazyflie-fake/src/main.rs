@@ -65,6 +65,11 @@ struct Args {
     /// Record to this file (JSON lines).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Stream the mocap as OptiTrack Motive would, NatNet over UDP on this address (Y up,
+    /// streaming ids 1, 2, ... in body order; `skein-natnet --server ADDR` turns it back
+    /// into `MocapFrame`s), instead of publishing `MocapFrame`s on Zenoh itself.
+    #[arg(long, value_name = "IP:PORT")]
+    natnet: Option<SocketAddr>,
     #[command(flatten)]
     bus: skein_bus::BusArgs,
 }
@@ -194,6 +199,29 @@ async fn run(args: Args) -> anyhow::Result<()> {
     tracing::info!(vehicles = n, ports = ?args.ports, broadcast = ?args.broadcast, "fake firmware up");
 
     let mut vicon = skein_sim::mocap::FakeVicon::new(&scenario.mocap, n, scenario.seed);
+    // With --natnet, frames queue here for the fake Motive's thread, which sends each one
+    // to its connected client (it polls every millisecond; the mocap runs at 100-ish Hz).
+    let natnet_queue: Arc<Mutex<std::collections::VecDeque<skein_protocol::MocapFrame>>> = Arc::default();
+    let _motive = match args.natnet {
+        Some(addr) => {
+            let names: Vec<String> = (0..n as u32).map(|i| scenario.mocap.body_name(i)).collect();
+            let q = natnet_queue.clone();
+            let script: skein_mocap::fake::Script = Box::new(move |_| {
+                let f = q.lock().unwrap_or_else(|e| e.into_inner()).pop_front()?;
+                Some(skein_mocap::fake::motive_frame(&f, skein_mocap::map::UpAxis::Y))
+            });
+            let m = skein_mocap::fake::FakeMotive::start_at(
+                addr,
+                skein_mocap::fake::model_for(&names),
+                1000.0,
+                script,
+            )
+            .map_err(|e| anyhow!("--natnet {addr}: {e}"))?;
+            tracing::info!(%addr, bodies = ?names, "streaming the mocap as NatNet (Y up)");
+            Some(m)
+        }
+        None => None,
+    };
     let h = 1.0 / scenario.vehicle.substep_hz;
     let mut sim_t = 0.0;
     vicon.capture(
@@ -275,7 +303,17 @@ async fn run(args: Args) -> anyhow::Result<()> {
                     json!({"t_ns": t, "kind": "toggle", "body": body, "on": on, "frame": f.frame_number}),
                 );
             }
-            let _ = frames.put(encode(&f)).await;
+            if args.natnet.is_some() {
+                let mut q = natnet_queue.lock().unwrap_or_else(|e| e.into_inner());
+                // No client yet (or a slow one): keep only the newest frames, as a mocap
+                // system streams the present, not a backlog.
+                while q.len() >= 4 {
+                    q.pop_front();
+                }
+                q.push_back(f);
+            } else {
+                let _ = frames.put(encode(&f)).await;
+            }
         }
         for (i, s) in shared.iter().enumerate() {
             s.lock().unwrap_or_else(|e| e.into_inner()).supervisor = world.supervisor_bits(i);

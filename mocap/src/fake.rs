@@ -56,8 +56,18 @@ pub struct FakeMotive {
 impl FakeMotive {
     /// Listen on `127.0.0.1:<free port>` and stream `script`'s frames at `rate_hz` to
     /// whoever connects.
-    pub fn start(model: ModelDef, rate_hz: f64, mut script: Script) -> io::Result<FakeMotive> {
-        let socket = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))?;
+    pub fn start(model: ModelDef, rate_hz: f64, script: Script) -> io::Result<FakeMotive> {
+        FakeMotive::start_at(SocketAddr::from((Ipv4Addr::LOCALHOST, 0)), model, rate_hz, script)
+    }
+
+    /// [`FakeMotive::start`] on a given address (a fixed port the bridge is told about).
+    pub fn start_at(
+        bind: SocketAddr,
+        model: ModelDef,
+        rate_hz: f64,
+        mut script: Script,
+    ) -> io::Result<FakeMotive> {
+        let socket = UdpSocket::bind(bind)?;
         let addr = socket.local_addr()?;
         let info = ServerInfo {
             application_name: "Motive (Skein fake)".into(),
@@ -169,4 +179,58 @@ impl Drop for FakeMotive {
             let _ = t.join();
         }
     }
+}
+
+/// Motive's model definition for bodies named `names`, with streaming ids 1, 2, ... in
+/// that order (what [`motive_frame`] sends).
+pub fn model_for(names: &[String]) -> ModelDef {
+    ModelDef {
+        datasets: names
+            .iter()
+            .enumerate()
+            .map(|(i, name)| {
+                natnet::DataSet::RigidBody(natnet::RigidBodyDef {
+                    name: name.clone(),
+                    id: i as i32 + 1,
+                    parent_id: -1,
+                    offset: [0.0; 3],
+                    // NatNet 4.1: no markers in the description.
+                    tail: vec![0, 0, 0, 0],
+                })
+            })
+            .collect(),
+    }
+}
+
+/// A Skein mocap frame (Z up, metres) as Motive would stream it with `up` as its up axis:
+/// body k gets streaming id k + 1 (see [`model_for`]), an occluded body goes out with its
+/// tracking-valid bit clear, and the frame's latency becomes the gap between the
+/// mid-exposure and transmit stamps. Test support: a fake Motive that follows simulated
+/// vehicles (the fake Crazyflie firmware's `--natnet`).
+pub fn motive_frame(f: &skein_protocol::MocapFrame, up: crate::map::UpAxis) -> FrameOfData {
+    use crate::map::{to_motive_position, to_motive_quaternion};
+    let planned: Vec<natnet::PlannedBody> = f
+        .bodies
+        .iter()
+        .enumerate()
+        .map(|(k, b)| {
+            let id = k as i32 + 1;
+            if b.occluded {
+                natnet::PlannedBody::dropout(id)
+            } else {
+                natnet::PlannedBody::tracked(
+                    id,
+                    to_motive_position(up, b.position),
+                    to_motive_quaternion(up, b.quaternion),
+                )
+            }
+        })
+        .collect();
+    let mut out = natnet::SyntheticServer::new(Version::V4_1, CLOCK_HZ).frame(
+        f.frame_number as i32,
+        f.timestamp_us as f64 * 1e-6,
+        &planned,
+    );
+    out.timing.transmit = out.timing.camera_mid_exposure + u64::from(f.latency_us) * (CLOCK_HZ / 1_000_000);
+    out
 }

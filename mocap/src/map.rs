@@ -55,6 +55,25 @@ pub fn quaternion(up: UpAxis, q: [f32; 4]) -> [f64; 4] {
     }
 }
 
+/// The inverse of [`position`]: a Skein Z-up position as Motive would stream it (f32, as
+/// NatNet carries it). Test support: the fake Motive that follows simulated vehicles.
+pub fn to_motive_position(up: UpAxis, p: [f64; 3]) -> [f32; 3] {
+    let [x, y, z] = p;
+    match up {
+        UpAxis::Y => [x as f32, z as f32, -y as f32],
+        UpAxis::Z => [x as f32, y as f32, z as f32],
+    }
+}
+
+/// The inverse of [`quaternion`], as [`to_motive_position`] is of [`position`].
+pub fn to_motive_quaternion(up: UpAxis, q: [f64; 4]) -> [f32; 4] {
+    let [x, y, z, w] = q;
+    match up {
+        UpAxis::Y => [x as f32, z as f32, -y as f32, w as f32],
+        UpAxis::Z => [x as f32, y as f32, z as f32, w as f32],
+    }
+}
+
 /// Why a body sample was left out of a frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum BadBody {
@@ -388,6 +407,18 @@ mod tests {
     /// Motive Y up -> Skein Z up as a matrix: columns are where x, y, z go.
     fn y_to_z(v: [f64; 3]) -> [f64; 3] {
         [v[0], -v[2], v[1]]
+    }
+
+    #[test]
+    fn to_motive_undoes_the_conversion() {
+        for up in [UpAxis::Y, UpAxis::Z] {
+            let p = [0.5f32, -1.25, 2.0];
+            let q = [0.1f32, -0.7, 0.7, 0.1];
+            let skein_p = position(up, p);
+            let skein_q = quaternion(up, q);
+            assert_eq!(to_motive_position(up, skein_p), p, "{up:?}");
+            assert_eq!(to_motive_quaternion(up, skein_q), q, "{up:?}");
+        }
     }
 
     #[test]

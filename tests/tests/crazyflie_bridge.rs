@@ -21,35 +21,6 @@ use skein_crazyflie::packets::{self, Uplink};
 use skein_protocol::{OperatorAction, RadioPhase};
 use skein_tests::*;
 
-const SCENARIO: &str = "
-duration_s = 300.0
-seed = 7
-[start]
-positions = [[1.0, 1.5, 0.0], [0.5, 1.5, 0.0], [0.0, 1.5, 0.0], [-0.5, 1.5, 0.0], [-1.0, 1.5, 0.0]]
-[vehicle]
-model = 'quadrotor'
-max_speed = 0.5
-radius = 0.1
-[sensing]
-source = 'vicon'
-frame = 'level'
-yaw = 'random'
-[mocap]
-rate_hz = 100.0
-noise_std = 0.0005
-rotation_noise_deg = 0.0
-latency_s = 0.004
-jitter_s = 0.001
-[avoidance]
-radius = 0.45
-activation = 0.55
-[clock]
-mode = 'realtime'
-rate_hz = 50.0
-[mission]
-takeoff_height = 0.7
-";
-
 const RADIOS: [&[u32]; 2] = [&[0, 1, 2], &[3, 4]];
 const PERIOD_NS: f64 = 1e9 / 50.0;
 
@@ -64,7 +35,7 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
         "cfbridge",
         Layout {
             radios: RADIOS.iter().map(|r| r.to_vec()).collect(),
-            scenario: SCENARIO.into(),
+            scenario: PYRAMID_SCENARIO.into(),
             fake_args: Vec::new(),
             rate_hz: 50.0,
         },

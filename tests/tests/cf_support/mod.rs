@@ -27,6 +27,37 @@ pub fn unix_ns() -> u64 {
         .as_nanos() as u64
 }
 
+/// The pyramid of the closed-loop tests: five quadrotors from the ground, real time, sensed
+/// through the mocap (the fake firmware's, or NatNet from it), random yaws.
+pub const PYRAMID_SCENARIO: &str = "
+duration_s = 300.0
+seed = 7
+[start]
+positions = [[1.0, 1.5, 0.0], [0.5, 1.5, 0.0], [0.0, 1.5, 0.0], [-0.5, 1.5, 0.0], [-1.0, 1.5, 0.0]]
+[vehicle]
+model = 'quadrotor'
+max_speed = 0.5
+radius = 0.1
+[sensing]
+source = 'vicon'
+frame = 'level'
+yaw = 'random'
+[mocap]
+rate_hz = 100.0
+noise_std = 0.0005
+rotation_noise_deg = 0.0
+latency_s = 0.004
+jitter_s = 0.001
+[avoidance]
+radius = 0.45
+activation = 0.55
+[clock]
+mode = 'realtime'
+rate_hz = 50.0
+[mission]
+takeoff_height = 0.7
+";
+
 /// What the test saw on the bus.
 #[derive(Default)]
 pub struct Seen {
@@ -150,6 +181,9 @@ pub struct Swarm {
     pub fake: Option<std::process::Child>,
     pub agents: Vec<Option<KillOnDrop>>,
     _others: Vec<KillOnDrop>,
+    endpoint: String,
+    swarm: String,
+    secrets: Secrets,
 }
 
 impl Drop for Swarm {
@@ -327,7 +361,20 @@ impl Swarm {
             fake: Some(fake),
             agents,
             _others: others,
+            endpoint: ep,
+            swarm: name.to_owned(),
+            secrets,
         }
+    }
+
+    /// Start one more process on the swarm's router with `role`'s login (e.g. the NatNet
+    /// bridge with the `mocap` login); it lives as long as the swarm.
+    pub fn spawn_with_login(&mut self, role: Role, program: &str, args: &[&str], log: &str) {
+        let mut a = strings(&["--connect", &self.endpoint, "--swarm", &self.swarm]);
+        a.extend(strings(args));
+        let env = login_env(self.secrets.credentials(role));
+        let child = spawn_logged(&bin(program), &a, &env, &self.dir.join(log));
+        self._others.push(child);
     }
 
     /// Wait (polling, with a deadline) until `cond` holds on what the test has seen.
