@@ -26,13 +26,60 @@ use skein_tests::*;
 
 #[test]
 fn the_pyramid_flies_on_natnet_mocap_through_both_bridges() {
+    let s = fly("cfnatnet", "");
+    // A clean stream: consecutive frame numbers, nothing lost on the way.
+    assert_eq!(s.gaps, 0, "frame numbers without a gap on the bus");
+    assert_eq!(s.resets, 0);
+}
+
+/// The fake Vicon's fault scripts, at the datagram level: frames lost at random (gaps in
+/// Motive's frame numbers), a stall, a mocap restart (frame numbers from zero again, no
+/// datagram for 0.1 s) and short occlusions (tracking-valid bit clear). Each stays below
+/// the radio bridge's 0.2 s mocap-loss limit, so the swarm flies on and converges.
+#[test]
+fn natnet_drops_stalls_a_restart_and_occlusions_are_flown_through() {
+    let s = fly(
+        "cfnatnetfaults",
+        "drop_prob = 0.05\n\
+         occlusions = [{ agent = 2, start_s = 5.0, duration_s = 0.12 }, { agent = 4, start_s = 7.5, duration_s = 0.1 }]\n\
+         stalls = [{ start_s = 6.0, duration_s = 0.1 }]\n\
+         restarts = [{ start_s = 8.0, duration_s = 0.1 }]\n",
+    );
+    assert!(
+        s.gaps >= 5,
+        "lost frames and the stall show as gaps: {} gaps",
+        s.gaps
+    );
+    assert_eq!(s.resets, 1, "the restart shows as frame numbers going back");
+    assert!(
+        s.occluded.contains(&"cf3".to_owned()) && s.occluded.contains(&"cf5".to_owned()),
+        "{:?}",
+        s.occluded
+    );
+}
+
+/// What the frames on the bus showed.
+struct Stream {
+    /// Frame-number jumps of more than one.
+    gaps: u64,
+    /// Frame numbers going back (a restart).
+    resets: u64,
+    /// Bodies seen occluded at least once.
+    occluded: Vec<String>,
+}
+
+/// Fly the pyramid on NatNet mocap, with `faults` added to the scenario's `[mocap]`, to
+/// convergence and landing; check the frames against the firmware's recording.
+fn fly(name: &str, faults: &str) -> Stream {
     let _g = heavy();
     let motive = format!("127.0.0.1:{}", free_udp_ports(1)[0]);
+    let scenario = PYRAMID_SCENARIO.replacen("[mocap]\n", &format!("[mocap]\n{faults}"), 1);
+    assert!(scenario.contains(faults));
     let mut swarm = Swarm::start(
-        "cfnatnet",
+        name,
         Layout {
             radios: vec![vec![0, 1, 2], vec![3, 4]],
-            scenario: PYRAMID_SCENARIO.into(),
+            scenario,
             fake_args: strings(&["--natnet", &motive]),
             rate_hz: 50.0,
         },
@@ -64,7 +111,19 @@ fn the_pyramid_flies_on_natnet_mocap_through_both_bridges() {
         "the pyramid converged on NatNet mocap (formation error < 1%)",
         |s| error(s).is_some_and(|e| e < 0.01),
     );
-    let last = swarm.seen.lock().unwrap().last_frame.clone().unwrap();
+    if !faults.is_empty() {
+        // Every scripted fault has happened (they are timed from the fake's start) before
+        // the landing, whenever the convergence came.
+        swarm.wait(
+            Duration::from_secs(60),
+            "the restart and both occlusions seen",
+            |s| {
+                s.frame_numbers.windows(2).any(|w| w[1] < w[0])
+                    && ["cf3", "cf5"].iter().all(|b| s.occluded.contains(*b))
+            },
+        );
+    }
+    let (last, seen_ns) = (swarm.seen.lock().unwrap().last_frame.clone().unwrap(), unix_ns());
 
     swarm.operator(OperatorAction::Land);
     swarm.wait(Duration::from_secs(60), "every vehicle landed", |s| {
@@ -73,18 +132,24 @@ fn the_pyramid_flies_on_natnet_mocap_through_both_bridges() {
 
     // The bus frames are the firmware's mocap samples, through NatNet and back.
     let rec = swarm.stop_fake();
+    // The latest sample of that number recorded before the test saw it (after a restart a
+    // number comes twice).
     let sample = rec
         .iter()
+        .rev()
         .find_map(|r| match r {
-            Rec::Mocap { frame, pos, .. } if *frame == last.frame_number => Some(pos.clone()),
+            Rec::Mocap { frame, pos, t_ns } if *frame == last.frame_number && *t_ns <= seen_ns => {
+                Some(pos.clone())
+            }
             _ => None,
         })
         .unwrap_or_else(|| panic!("frame {} is in the firmware's recording", last.frame_number));
     assert_eq!(last.bodies.len(), 5, "{last:?}");
     for (k, (b, p)) in last.bodies.iter().zip(&sample).enumerate() {
         assert_eq!(b.name, format!("cf{}", k + 1), "Motive's names from MODELDEF");
-        let p = p.unwrap_or_else(|| panic!("body {k} tracked in the recording"));
-        for (x, y) in b.position.iter().zip(&p) {
+        assert_eq!(b.occluded, p.is_none(), "body {k}: occluded alike");
+        let Some(p) = p else { continue };
+        for (x, y) in b.position.iter().zip(p) {
             assert!(
                 (x - y).abs() <= 1e-6 * y.abs().max(1.0),
                 "body {k}: bus {:?} against firmware {p:?}",
@@ -101,4 +166,23 @@ fn the_pyramid_flies_on_natnet_mocap_through_both_bridges() {
         !natnet_log.contains("dropped a datagram") && !natnet_log.contains("left a body out"),
         "no malformed datagram and no unknown body:\n{natnet_log}"
     );
+    let s = swarm.seen.lock().unwrap();
+    let mut stream = Stream {
+        gaps: 0,
+        resets: 0,
+        occluded: s.occluded.iter().cloned().collect(),
+    };
+    for w in s.frame_numbers.windows(2) {
+        if w[1] < w[0] {
+            stream.resets += 1;
+        } else if w[1] > w[0] + 1 {
+            stream.gaps += 1;
+        }
+    }
+    assert!(
+        s.frame_numbers.len() > 500,
+        "{} frames on the bus",
+        s.frame_numbers.len()
+    );
+    stream
 }

@@ -67,6 +67,10 @@ pub struct Seen {
     pub yaw: BTreeMap<String, f64>,
     /// Every agent command, with the time the test received it.
     pub cmds: Vec<(u64, CmdVel)>,
+    /// The frame number of every mocap frame, in arrival order.
+    pub frame_numbers: Vec<u64>,
+    /// Bodies seen occluded at least once.
+    pub occluded: std::collections::BTreeSet<String>,
 }
 
 impl Seen {
@@ -246,6 +250,10 @@ impl Swarm {
             .callback(move |m| {
                 if let Ok(f) = decode::<MocapFrame>(&m.payload().to_bytes()) {
                     let mut s = s.lock().unwrap();
+                    s.frame_numbers.push(f.frame_number);
+                    for b in f.bodies.iter().filter(|b| b.occluded) {
+                        s.occluded.insert(b.name.clone());
+                    }
                     for b in f.bodies.iter().filter(|b| !b.occluded) {
                         let [x, y, z, w] = b.quaternion;
                         let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
