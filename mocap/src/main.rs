@@ -18,8 +18,18 @@ use skein_mocap::node::{self, parse_server, Settings};
 struct Args {
     /// Motive's command address, IPv4[:PORT] (port default 1510). Unicast or multicast
     /// data follows what Motive's SERVERINFO says.
-    #[arg(long)]
-    server: String,
+    #[arg(long, required_unless_present = "replay")]
+    server: Option<String>,
+    /// Keep every datagram from Motive in FILE (JSON lines, hex; `--replay` sends it again).
+    #[arg(long, value_name = "FILE", conflicts_with = "replay")]
+    record: Option<std::path::PathBuf>,
+    /// No Motive: send a recording's datagrams through the same decoding, at the recorded
+    /// pace, then exit.
+    #[arg(long, value_name = "FILE", conflicts_with = "server")]
+    replay: Option<std::path::PathBuf>,
+    /// Replay this many times faster than recorded.
+    #[arg(long, default_value_t = 1.0)]
+    replay_speed: f64,
     /// Local IPv4 interface for the NatNet sockets (0.0.0.0: the system's choice).
     #[arg(long, default_value = "0.0.0.0")]
     interface: Ipv4Addr,
@@ -44,12 +54,31 @@ struct Args {
 fn main() -> ExitCode {
     skein_bus::init_logging("info,zenoh=warn");
     let args = Args::parse();
-    let server = match parse_server(&args.server) {
-        Ok(s) => s,
-        Err(e) => {
+    let server = match args.server.as_deref().map(parse_server) {
+        Some(Ok(s)) => s,
+        Some(Err(e)) => {
             eprintln!("skein-natnet: --server {e}");
             return ExitCode::from(2);
         }
+        // A replay: the recorded server stands at Motive's default address.
+        None => std::net::SocketAddrV4::new(Ipv4Addr::LOCALHOST, node::COMMAND_PORT),
+    };
+    if !(args.replay_speed.is_finite() && (0.01..=1000.0).contains(&args.replay_speed)) {
+        eprintln!(
+            "skein-natnet: --replay-speed {}: expected 0.01..=1000",
+            args.replay_speed
+        );
+        return ExitCode::from(2);
+    }
+    let replay = match &args.replay {
+        Some(p) => match node::Replay::load(p, args.replay_speed) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                eprintln!("skein-natnet: --replay {e}");
+                return ExitCode::from(2);
+            }
+        },
+        None => None,
     };
     for (what, v) in [
         ("--silence-s", args.silence_s),
@@ -74,6 +103,8 @@ fn main() -> ExitCode {
         overrides,
         silence: Duration::from_secs_f64(args.silence_s),
         status_period: Duration::from_secs_f64(args.status_period_s),
+        record: args.record,
+        replay,
     };
     skein_bus::use_zenoh_threads(skein_bus::Threads::Client);
     let rt = match tokio::runtime::Builder::new_multi_thread()

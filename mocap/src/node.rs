@@ -31,6 +31,7 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
 use crate::map::{BadBody, Counters, LogGate, Mapper, Outcome, UpAxis};
+use crate::recording::{self, Entry, Kind, Recorder};
 
 /// Motive's default command port.
 pub const COMMAND_PORT: u16 = 1510;
@@ -52,6 +53,26 @@ pub struct Settings {
     /// No frame for this long: connect again.
     pub silence: Duration,
     pub status_period: Duration,
+    /// `--record FILE`: keep every datagram from the server (see [`crate::recording`]).
+    pub record: Option<std::path::PathBuf>,
+    /// `--replay FILE`: no server; send a recording's datagrams through the same decoding
+    /// at its pace times `speed`, then exit.
+    pub replay: Option<Replay>,
+}
+
+/// A recording to replay, read and checked before anything connects.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    pub entries: Vec<Entry>,
+    pub speed: f64,
+}
+
+impl Replay {
+    pub fn load(path: &std::path::Path, speed: f64) -> Result<Replay, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let entries = recording::read(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(Replay { entries, speed })
+    }
 }
 
 /// `HOST[:PORT]` with an IPv4 host; the port defaults to Motive's 1510.
@@ -82,14 +103,28 @@ pub async fn run(settings: Settings, bus: skein_bus::BusArgs) -> anyhow::Result<
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(|e| anyhow!("declare status publisher: {e}"))?;
-    tracing::info!(server = %settings.server, up = ?settings.up, key = %keys.mocap_frame(), "NatNet bridge up");
+    let recorder = match &settings.record {
+        Some(p) => Some(Recorder::create(p).map_err(|e| anyhow!("--record {}: {e}", p.display()))?),
+        None => None,
+    };
+    match &settings.replay {
+        Some(r) => {
+            tracing::info!(datagrams = r.entries.len(), speed = r.speed, up = ?settings.up, key = %keys.mocap_frame(), "NatNet bridge up, replaying a recording")
+        }
+        None => {
+            tracing::info!(server = %settings.server, up = ?settings.up, key = %keys.mocap_frame(), "NatNet bridge up")
+        }
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
     let halt = stop.clone();
     let worker = std::thread::Builder::new()
         .name("natnet".into())
         .spawn(move || {
-            let out = natnet_loop(&settings, &halt, &frames, &status);
+            let out = match &settings.replay {
+                Some(r) => replay_loop(&settings, r, &halt, &frames, &status),
+                None => natnet_loop(&settings, &halt, &frames, &status, recorder),
+            };
             let _ = done_tx.send(());
             (out, status)
         })
@@ -119,16 +154,32 @@ struct Gates {
     connect: LogGate,
 }
 
-fn natnet_loop(s: &Settings, stop: &AtomicBool, frames: &Publisher<'_>, status: &Publisher<'_>) -> Counters {
-    let mut carry = Counters::default();
-    let mut gates = Gates {
+fn gates() -> Gates {
+    Gates {
         malformed: LogGate::default(),
         bodies: LogGate::default(),
         foreign: LogGate::default(),
         connect: LogGate::default(),
-    };
+    }
+}
+
+fn natnet_loop(
+    s: &Settings,
+    stop: &AtomicBool,
+    frames: &Publisher<'_>,
+    status: &Publisher<'_>,
+    mut recorder: Option<Recorder>,
+) -> Counters {
+    let mut carry = Counters::default();
+    let mut gates = gates();
     while !stop.load(Ordering::Relaxed) {
-        match session(s, stop, frames, status, carry, &mut gates) {
+        let out = session(s, stop, frames, status, carry, &mut gates, &mut recorder);
+        if let Some(r) = &mut recorder {
+            if let Err(e) = r.flush() {
+                tracing::warn!("--record: {e}");
+            }
+        }
+        match out {
             Ok(c) | Err((c, _)) if stop.load(Ordering::Relaxed) => {
                 carry = c;
                 break;
@@ -146,7 +197,86 @@ fn natnet_loop(s: &Settings, stop: &AtomicBool, frames: &Publisher<'_>, status: 
             }
         }
     }
+    if let Some(r) = &mut recorder {
+        tracing::info!(lines = r.lines, "recording closed");
+    }
     carry
+}
+
+/// Send a recording's datagrams through the same decoding and publishing as live ones, at
+/// the recorded pace (times `speed`), with the recorded server's NatNet version and clock.
+fn replay_loop(
+    s: &Settings,
+    r: &Replay,
+    stop: &AtomicBool,
+    frames: &Publisher<'_>,
+    status: &Publisher<'_>,
+) -> Counters {
+    let mut gates = gates();
+    let mut carry = Counters::default();
+    let mut m: Option<Mapper> = None;
+    let server = SocketAddr::V4(s.server);
+    let start = Instant::now();
+    let mut last_status: Option<Instant> = None;
+    let mut inbox = Inbox {
+        server_ip: server.ip(),
+        frames,
+        raw: None,
+        recorder: &mut None,
+        last_refresh: Instant::now(),
+        last_frame: Instant::now(),
+        gates: &mut gates,
+    };
+    for e in &r.entries {
+        let due = start + Duration::from_secs_f64(e.t_us as f64 * 1e-6 / r.speed);
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return m.map_or(carry, |m| m.counters);
+            }
+            let now = Instant::now();
+            if now >= due {
+                break;
+            }
+            std::thread::sleep((due - now).min(POLL));
+        }
+        match e.kind {
+            Kind::ServerInfo => {
+                let c = m.take().map_or(carry, |m| m.counters);
+                carry = c;
+                match natnet::ServerInfo::parse(&e.bytes)
+                    .map_err(|e| e.to_string())
+                    .and_then(|info| Mapper::for_server(s.up, &info, s.overrides.clone()))
+                {
+                    Ok(mut mapper) => {
+                        mapper = mapper.with_counters(carry);
+                        mapper.counters.connects += 1;
+                        tracing::info!(natnet = %mapper.version(), "replay: the recorded server");
+                        m = Some(mapper);
+                    }
+                    Err(err) => {
+                        carry.malformed += 1;
+                        tracing::warn!("replay: a recorded serverinfo does not decode ({err}); its datagrams are skipped");
+                    }
+                }
+            }
+            Kind::Datagram => match &mut m {
+                Some(m) => inbox.take(m, &e.bytes, server),
+                None => carry.malformed += 1,
+            },
+        }
+        if last_status.is_none_or(|t| t.elapsed() >= s.status_period) {
+            let counters = m.as_ref().map_or(carry, |m| m.counters);
+            let _ = status
+                .put(
+                    serde_json::to_vec(&json!({ "replay": true, "connected": true, "counters": counters }))
+                        .unwrap_or_default(),
+                )
+                .wait();
+            last_status = Some(Instant::now());
+        }
+    }
+    tracing::info!(datagrams = r.entries.len(), "replay finished");
+    m.map_or(carry, |m| m.counters)
 }
 
 /// One connection to the server: until it falls silent (`Ok`) or fails (`Err`), or `stop`.
@@ -157,6 +287,7 @@ fn session(
     status: &Publisher<'_>,
     carry: Counters,
     gates: &mut Gates,
+    recorder: &mut Option<Recorder>,
 ) -> Result<Counters, (Counters, anyhow::Error)> {
     let fail = |e: anyhow::Error| (carry, e);
     let mut client = CommandClient::bind(s.interface, s.server).map_err(|e| fail(anyhow!("bind: {e}")))?;
@@ -167,9 +298,19 @@ fn session(
         .map_err(|e| fail(anyhow!(e)))?
         .with_counters(carry);
     m.counters.connects += 1;
+    if let Some(r) = recorder {
+        // The handshake's answer, re-encoded (the crate keeps only its decoded form).
+        match info.to_datagram() {
+            Ok(dg) => record(r, Kind::ServerInfo, &dg),
+            Err(e) => tracing::warn!("--record: cannot encode the server's info: {e}"),
+        }
+    }
     let modeldef = command::request_modeldef().map_err(|e| fail(anyhow!("{e:?}")))?;
     match client.exchange(&modeldef, HANDSHAKE_TIMEOUT) {
         Ok(dg) => {
+            if let Some(r) = recorder {
+                record(r, Kind::Datagram, &dg);
+            }
             m.datagram(&dg);
         }
         Err(e) => tracing::warn!("no model definition yet ({e}); names from --body only until one arrives"),
@@ -208,7 +349,8 @@ fn session(
     let mut inbox = Inbox {
         server_ip: IpAddr::V4(*s.server.ip()),
         frames,
-        raw: &raw,
+        raw: Some(&raw),
+        recorder,
         last_refresh: Instant::now(),
         last_frame: Instant::now(),
         gates,
@@ -271,7 +413,9 @@ fn session(
 struct Inbox<'a, 'p> {
     server_ip: IpAddr,
     frames: &'a Publisher<'p>,
-    raw: &'a RawCommandClient,
+    /// The command socket, to ask for the model definition again (none in a replay).
+    raw: Option<&'a RawCommandClient>,
+    recorder: &'a mut Option<Recorder>,
     /// The last model-definition request (sent again at most every `MODELDEF_REFRESH`).
     last_refresh: Instant,
     /// The last frame taken in (silence means connecting again).
@@ -287,6 +431,7 @@ impl Inbox<'_, '_> {
             server_ip,
             frames,
             raw,
+            recorder,
             last_refresh,
             last_frame,
             gates,
@@ -297,6 +442,9 @@ impl Inbox<'_, '_> {
                 tracing::warn!(%from, count = gates.foreign.count(), "ignored a datagram from another host than the server");
             }
             return;
+        }
+        if let Some(r) = recorder {
+            record(r, Kind::Datagram, bytes);
         }
         match m.datagram(bytes) {
             Outcome::Frame(f, bad) => {
@@ -315,10 +463,12 @@ impl Inbox<'_, '_> {
                         );
                     }
                 }
-                if unknown && last_refresh.elapsed() >= MODELDEF_REFRESH {
-                    *last_refresh = Instant::now();
-                    if let Ok(r) = command::request_modeldef() {
-                        let _ = raw.send(r.as_bytes());
+                if let (true, Some(raw)) = (unknown, raw) {
+                    if last_refresh.elapsed() >= MODELDEF_REFRESH {
+                        *last_refresh = Instant::now();
+                        if let Ok(r) = command::request_modeldef() {
+                            let _ = raw.send(r.as_bytes());
+                        }
                     }
                 }
             }
@@ -333,6 +483,15 @@ impl Inbox<'_, '_> {
                 }
             }
             Outcome::Other(id) => tracing::debug!(id, "ignored a NatNet message"),
+        }
+    }
+}
+
+/// Write one line of the recording; a full disk is logged, never fatal to the flight.
+fn record(r: &mut Recorder, kind: Kind, bytes: &[u8]) {
+    if let Err(e) = r.write(kind, bytes) {
+        if r.failed == 1 || r.failed.is_multiple_of(1000) {
+            tracing::warn!(failed = r.failed, "--record: {e}");
         }
     }
 }

@@ -590,6 +590,9 @@ fn bad_settings_are_refused_with_one_line() {
         &["--server", "10.0.0.5:x"],
         &["--server", "127.0.0.1", "--silence-s", "0"],
         &["--server", "127.0.0.1", "--body", "1=cf1", "--body", "1=cf2"],
+        &["--replay", "/nonexistent/motive.jsonl"],
+        &["--replay", "/dev/null"],
+        &["--replay", "/dev/null", "--replay-speed", "0"],
     ] {
         let out = run_with_deadline(
             std::process::Command::new(bin("skein-natnet")).args(args),
@@ -604,4 +607,148 @@ fn bad_settings_are_refused_with_one_line() {
         Duration::from_secs(20),
     );
     assert_eq!(out.status.code(), Some(2), "clap refuses a --body without ID=");
+}
+
+/// `--record` keeps a session's datagrams as received, and `--replay` sends them through
+/// the same decoding again with no Motive: the replayed frames on the bus are the live ones,
+/// every field equal. The recorded datagrams are read by an independent decoder too
+/// (PyPI natnet, tests/python/natnet_oracle.py), which finds the bodies the bus carried.
+#[test]
+fn a_recorded_session_replays_to_the_same_frames_and_pypi_natnet_reads_the_recording() {
+    let rec_dir = scratch("natnet-rec-file");
+    let recording = rec_dir.join("motive.jsonl");
+    let mut rig = Rig::start_with(
+        "natnetrec",
+        &["--record", recording.to_str().unwrap()],
+        |_, _, _| Vec::new(),
+    );
+    rig.wait(Duration::from_secs(30), "150 frames recorded live", |s| {
+        s.frames.len() >= 150
+    });
+    unsafe {
+        libc::kill(rig.bridge.0.id() as i32, libc::SIGTERM);
+    }
+    let ok = wait_until(Duration::from_secs(20), || {
+        rig.bridge.0.try_wait().ok().flatten().is_some()
+    });
+    assert!(ok, "the recording bridge did not stop on SIGTERM");
+    let live = std::mem::take(&mut rig.seen.lock().unwrap().frames);
+
+    // The replay, on the same router, four times faster; it exits at the end.
+    let out = run_with_deadline(
+        std::process::Command::new(bin("skein-natnet"))
+            .args([
+                "--connect",
+                &rig.endpoint,
+                "--swarm",
+                "natnetrec",
+                "--replay",
+                recording.to_str().unwrap(),
+                "--replay-speed",
+                "4",
+            ])
+            .envs(login_env(rig.secrets.credentials(Role::Mocap))),
+        Duration::from_secs(120),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The replay's frames went out before it exited; the observer may still be taking
+    // in the last ones.
+    let n = live.len();
+    rig.wait(Duration::from_secs(20), "every replayed frame on the bus", |s| {
+        s.frames.len() >= n
+    });
+    let replayed = rig.seen.lock().unwrap().frames.clone();
+    assert_eq!(
+        replayed.len(),
+        live.len(),
+        "as many frames replayed as published live"
+    );
+    for (a, b) in live.iter().zip(&replayed) {
+        assert_eq!(a, b, "frame {}: replayed as published live", a.frame_number);
+    }
+
+    // The independent decoder reads the recorded datagrams and finds the same bodies.
+    let text = std::fs::read_to_string(&recording).unwrap();
+    let entries = skein_mocap::recording::read(&text).unwrap();
+    assert_eq!(entries[0].kind, skein_mocap::recording::Kind::ServerInfo);
+    let hex: String = entries[1..]
+        .iter()
+        .map(|e| e.bytes.iter().map(|b| format!("{b:02x}")).collect::<String>() + "\n")
+        .collect();
+    let hex_path = rec_dir.join("datagrams.hex");
+    std::fs::write(&hex_path, hex).unwrap();
+    let out = run_with_deadline(
+        std::process::Command::new("python3")
+            .arg(root().join("tests/python/natnet_oracle.py"))
+            .arg(&hex_path)
+            .arg("4.1"),
+        Duration::from_secs(120),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "PyPI natnet (pip install natnet==0.3.0, as scripts/test does) on the recording:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let decoded: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["kind"] == "frame")
+        .collect();
+    let names = [(1, "cf1"), (2, "cf2"), (3, "obstacle")];
+    let mut checked = 0;
+    for f in &live {
+        let py = decoded
+            .iter()
+            .find(|v| v["frame"].as_u64() == Some(f.frame_number))
+            .unwrap_or_else(|| panic!("frame {} is in the recording", f.frame_number));
+        for b in &f.bodies {
+            let id = names.iter().find(|(_, n)| *n == b.name).unwrap().0;
+            let pb = py["bodies"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|pb| pb[0] == id)
+                .unwrap();
+            assert_eq!(
+                pb[3].as_bool().unwrap(),
+                !b.occluded,
+                "frame {}: {}",
+                f.frame_number,
+                b.name
+            );
+            if b.occluded {
+                continue;
+            }
+            let p: Vec<f32> = pb[1]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+                .collect();
+            let q: Vec<f32> = pb[2]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+                .collect();
+            let up = skein_mocap::map::UpAxis::Y;
+            assert_eq!(
+                skein_mocap::map::position(up, [p[0], p[1], p[2]]),
+                b.position,
+                "frame {}",
+                f.frame_number
+            );
+            // The bridge renormalises the f32 quaternion in f64.
+            let raw = skein_mocap::map::quaternion(up, [q[0], q[1], q[2], q[3]]);
+            assert!(
+                raw.iter().zip(&b.quaternion).all(|(x, y)| (x - y).abs() < 1e-7),
+                "frame {}: {raw:?} against {:?}",
+                f.frame_number,
+                b.quaternion
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 300, "{checked} bodies checked");
 }
