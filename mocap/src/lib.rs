@@ -8,6 +8,7 @@
 //!   counters of everything left out.
 //! - [`node`]: the process around it: NatNet's command handshake and keepalives, unicast
 //!   or multicast data, reconnection, Zenoh out through `skein-bus`.
+//! - [`qtm`]: Qualisys QTM's real-time protocol, the second vendor (`skein-qtm`).
 //! - [`recording`]: `--record` and `--replay`, a session's datagrams kept as received.
 //! - [`fake`]: test support, a fake Motive on loopback built on the `natnet` crate's own
 //!   encoders.
@@ -15,6 +16,7 @@
 pub mod fake;
 pub mod map;
 pub mod node;
+pub mod qtm;
 pub mod recording;
 
 /// The NatNet crate the bridge is built on, for its users (tests, emitters).
