@@ -14,6 +14,7 @@
 //! - [`faults`]: scripted process faults (kill and restart an agent, restart the router,
 //!   operator commands), carried out at the right mission time.
 //! - [`compose`]: a docker-compose directory for a scenario.
+//! - [`mesh`]: one swarm over several hosts, one router each, meshed.
 //! - [`images`]: `FROM scratch` container images of the router, world and agent.
 //! - [`observer`]: the recorder and live view next to a mission.
 //! - [`progress`]: progress bar or lines while a mission runs.
@@ -22,6 +23,7 @@ pub mod acl;
 pub mod compose;
 pub mod faults;
 pub mod images;
+pub mod mesh;
 pub mod mission;
 pub mod observer;
 pub mod operator;
