@@ -79,6 +79,36 @@ pub struct CampaignArgs {
     /// flown one at a time, since each already uses every core.
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Formations: `random` points (the default), or `mixed`: each mission draws one of
+    /// random points, stacked layers (two or three layers 0.9 m apart, points stacked over
+    /// one another), a spherical shell, or a jittered 3D lattice.
+    #[arg(long, default_value = "random", value_parser = ["random", "mixed"])]
+    pub shapes: String,
+    /// Sensing graphs: `knn` (each agent to its 3-5 nearest, the default), or `mixed`: each
+    /// mission draws k-NN with k = 4-6, or a range-limited graph (every pair within a
+    /// radius: the median distance to the 4th-6th nearest). Both are then made connected.
+    #[arg(long, default_value = "knn", value_parser = ["knn", "mixed"])]
+    pub graph: String,
+}
+
+/// Which formation a mission drew (`--shapes mixed`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shape {
+    Random,
+    Layers,
+    Shell,
+    Lattice,
+}
+
+impl Shape {
+    fn name(self) -> &'static str {
+        match self {
+            Shape::Random => "random",
+            Shape::Layers => "layers",
+            Shape::Shell => "shell",
+            Shape::Lattice => "lattice",
+        }
+    }
 }
 
 /// One drawn mission, before it is flown.
@@ -87,13 +117,89 @@ struct Draw {
     points: Vec<[f64; 3]>,
     edges: Vec<[usize; 2]>,
     noise: f64,
+    shape: Shape,
+    /// `knn` or `range`.
+    graph: &'static str,
+}
+
+/// Points of a structured formation (`--shapes mixed`), each pair outside the other's
+/// safety region (`h_gap` horizontally or `v_gap` vertically), like the random ones.
+fn structured(rng: &mut ChaCha8Rng, n: usize, shape: Shape, h_gap: f64, v_gap: f64) -> Vec<[f64; 3]> {
+    let fits = |pts: &[[f64; 3]], p: &[f64; 3]| {
+        pts.iter()
+            .all(|q| (p[0] - q[0]).hypot(p[1] - q[1]) >= h_gap || (p[2] - q[2]).abs() >= v_gap)
+    };
+    match shape {
+        Shape::Layers => {
+            // Two or three layers 0.9 m apart; a layer's points on a jittered grid 0.8 m
+            // apart, and every layer over the same grid, so points stack.
+            let layers = rng.gen_range(2..=3usize).min(n);
+            let per = n.div_ceil(layers);
+            let cols = (per as f64).sqrt().ceil() as usize;
+            let mut pts = Vec::with_capacity(n);
+            for k in 0..n {
+                let (l, c) = (k / per, k % per);
+                pts.push([0.8 * (c % cols) as f64, 0.8 * (c / cols) as f64, 0.9 * l as f64]);
+            }
+            pts
+        }
+        Shape::Shell => {
+            // On a sphere big enough for n points at the horizontal gap.
+            let r = 0.45 * (n as f64).sqrt().max(1.5);
+            let mut pts: Vec<[f64; 3]> = Vec::with_capacity(n);
+            let mut tries = 0;
+            while pts.len() < n {
+                tries += 1;
+                if tries % 5000 == 0 {
+                    pts.clear();
+                }
+                let (z, a): (f64, f64) = (
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(0.0..std::f64::consts::TAU),
+                );
+                let s = (1.0 - z * z).sqrt();
+                let p = [r * s * a.cos(), r * s * a.sin(), r * (z + 1.0)];
+                if fits(&pts, &p) {
+                    pts.push(p);
+                }
+            }
+            pts
+        }
+        Shape::Lattice => {
+            // A jittered cubic lattice, 0.9 m in every direction.
+            let side = (n as f64).cbrt().ceil() as usize;
+            (0..n)
+                .map(|k| {
+                    let (i, j, l) = (k % side, (k / side) % side, k / (side * side));
+                    let jit = |rng: &mut ChaCha8Rng| rng.gen_range(-0.04..0.04);
+                    [
+                        0.9 * i as f64 + jit(rng),
+                        0.9 * j as f64 + jit(rng),
+                        0.9 * l as f64 + jit(rng).abs(),
+                    ]
+                })
+                .collect()
+        }
+        Shape::Random => unreachable!("random points are drawn by `draw`"),
+    }
 }
 
 /// Desired points: horizontal spacing at least `h_gap` or vertical spacing at least
 /// `v_gap` for every pair (outside each other's safety region, with a margin).
-fn draw(rng: &mut ChaCha8Rng, n: usize, h_gap: f64, v_gap: f64) -> Draw {
+fn draw(rng: &mut ChaCha8Rng, n: usize, h_gap: f64, v_gap: f64, a: &CampaignArgs) -> Draw {
+    // The default draws (random points, 3-5-NN) take exactly the random numbers they took
+    // before the options existed, so earlier campaigns repeat.
+    let shape = if a.shapes == "mixed" {
+        [Shape::Random, Shape::Layers, Shape::Shell, Shape::Lattice][rng.gen_range(0..4usize)]
+    } else {
+        Shape::Random
+    };
     let side = 1.2 * (n as f64).sqrt();
-    let mut points: Vec<[f64; 3]> = Vec::with_capacity(n);
+    let mut points: Vec<[f64; 3]> = if shape == Shape::Random {
+        Vec::with_capacity(n)
+    } else {
+        structured(rng, n, shape, h_gap, v_gap)
+    };
     while points.len() < n {
         let p = [
             rng.gen_range(-side / 2.0..side / 2.0),
@@ -108,19 +214,45 @@ fn draw(rng: &mut ChaCha8Rng, n: usize, h_gap: f64, v_gap: f64) -> Draw {
             points.push(p);
         }
     }
-    // Sparse graph: each agent to its k nearest, then join components nearest-first.
-    let k = rng.gen_range(3..=5usize).min(n - 1);
+    // Sparse graph: each agent to its k nearest (or every pair within a range), then join
+    // components nearest-first.
+    let (k, range) = if a.graph == "mixed" {
+        (rng.gen_range(4..=6usize).min(n - 1), rng.gen_bool(0.5))
+    } else {
+        (rng.gen_range(3..=5usize).min(n - 1), false)
+    };
     let mut edges: Vec<[usize; 2]> = Vec::new();
     let d = |a: &[f64; 3], b: &[f64; 3]| {
         ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
     };
-    for i in 0..n {
-        let mut others: Vec<usize> = (0..n).filter(|&j| j != i).collect();
-        others.sort_by(|&a, &b| d(&points[i], &points[a]).total_cmp(&d(&points[i], &points[b])));
-        for &j in others.iter().take(k) {
-            let e = [i.min(j), i.max(j)];
-            if !edges.contains(&e) {
-                edges.push(e);
+    let nearest: Vec<Vec<usize>> = (0..n)
+        .map(|i| {
+            let mut others: Vec<usize> = (0..n).filter(|&j| j != i).collect();
+            others.sort_by(|&a, &b| d(&points[i], &points[a]).total_cmp(&d(&points[i], &points[b])));
+            others
+        })
+        .collect();
+    if range {
+        // A sensor's range: the median distance to the k-th nearest.
+        let mut kth: Vec<f64> = (0..n)
+            .map(|i| d(&points[i], &points[nearest[i][k - 1]]))
+            .collect();
+        kth.sort_by(f64::total_cmp);
+        let r = kth[n / 2];
+        for i in 0..n {
+            for j in i + 1..n {
+                if d(&points[i], &points[j]) <= r {
+                    edges.push([i, j]);
+                }
+            }
+        }
+    } else {
+        for (i, others) in nearest.iter().enumerate() {
+            for &j in others.iter().take(k) {
+                let e = [i.min(j), i.max(j)];
+                if !edges.contains(&e) {
+                    edges.push(e);
+                }
             }
         }
     }
@@ -145,6 +277,8 @@ fn draw(rng: &mut ChaCha8Rng, n: usize, h_gap: f64, v_gap: f64) -> Draw {
         points,
         edges,
         noise: rng.gen_range(0.0..0.01),
+        shape,
+        graph: if range { "range" } else { "knn" },
     }
 }
 
@@ -183,7 +317,7 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
     )?;
     let side = 2.0 * (dr.n as f64).sqrt();
     let scenario = format!(
-        "# campaign mission {k}: {n} agents, {e} edges\n\
+        "# campaign mission {k}: {n} agents, {e} edges, {shape} formation, {graph} graph\n\
          formation = \"formation.toml\"\nduration_s = {dur}\nseed = {seed}\n\n\
          [start]\nrandom = {{ min = [{lo}, {lo}, {zlo}], max = [{hi}, {hi}, {zhi}], min_separation = 0.6 }}\n\n\
          [vehicle]\nmodel = \"kinematic\"\nmax_speed = 0.5\nradius = 0.1\n\n\
@@ -193,6 +327,8 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
          [mission]\ntakeoff_height = {takeoff}\nland = {land}\nhold_converged_s = 3.0\n",
         n = dr.n,
         e = dr.edges.len(),
+        shape = dr.shape.name(),
+        graph = dr.graph,
         dur = a.duration_s,
         lo = -side / 2.0,
         hi = side / 2.0,
@@ -239,7 +375,7 @@ fn attempt(a: &CampaignArgs, seed: u64) -> anyhow::Result<Attempt> {
     let (h_gap, v_gap) = (0.7, 0.8);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n = rng.gen_range(a.min_agents..=a.max_agents);
-    let mut dr = draw(&mut rng, n, h_gap, v_gap);
+    let mut dr = draw(&mut rng, n, h_gap, v_gap, a);
     let drawn_edges = dr.edges.len();
     let dir = a.out.join(format!("seed-{seed}"));
     let mut scenario_path = write_files(&dir, seed, seed, &dr, a)?;
@@ -440,7 +576,8 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
          | agents per mission | {}..={} |\n\
          | law | paper's law (2) + Skein's vertical-offset term |\n\
          | avoidance | {}, escape {} |\n\
-         | graph | drawn 3-5 nearest, then edges added to lambda_min >= {} ({} missions, {} edges) |\n\
+         | formations | {} |\n\
+         | graph | drawn {}, then edges added to lambda_min >= {} ({} missions, {} edges) |\n\
          | mode | {} |\n\
          | collisions (centres < 2 x 0.1 m) | **{collisions}** in {colliding} missions |\n\
          | ground contacts | {ground} |\n\
@@ -460,6 +597,16 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         a.max_agents,
         a.avoidance,
         a.escape.as_deref().unwrap_or("default"),
+        if a.shapes == "mixed" {
+            "mixed: random points, stacked layers, spherical shells, lattices"
+        } else {
+            "random points"
+        },
+        if a.graph == "mixed" {
+            "4-6 nearest or range-limited"
+        } else {
+            "3-5 nearest"
+        },
         a.min_lambda,
         rows.iter().filter(|r| r.added > 0).count(),
         rows.iter().map(|r| r.added).sum::<usize>(),
