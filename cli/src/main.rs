@@ -7,6 +7,7 @@ mod containers;
 mod design;
 mod ops;
 mod plot;
+mod preflight;
 mod run;
 
 use std::path::PathBuf;
@@ -59,6 +60,10 @@ enum Command {
     Up(run::UpArgs),
     /// List a running swarm's live agents: rates, staleness, dropped-message counters.
     Status(ops::StatusArgs),
+    /// Real vehicles: check mocap rate and tracking, radio link, battery and the firmware's
+    /// supervisor for every vehicle of a radio bridge's file, as the bridge checks before
+    /// it takes off (exit 0 all pass, 1 a check failed, 2 bad arguments).
+    Preflight(preflight::PreflightArgs),
     /// Land every vehicle of a running swarm.
     Land(ops::OpArgs),
     /// Emergency stop: every vehicle stops at once and lands.
@@ -106,6 +111,7 @@ fn main() -> ExitCode {
         Command::Maneuvers(a) => skein_studies::maneuvers::main(a),
         Command::Up(a) => run::up(a),
         Command::Status(a) => ops::status(a),
+        Command::Preflight(a) => preflight::main(a),
         Command::Land(a) => ops::act(a, skein_protocol::OperatorAction::Land),
         Command::Estop(a) => ops::act(a, skein_protocol::OperatorAction::EmergencyStop),
         Command::Move(a) => ops::move_by(a),

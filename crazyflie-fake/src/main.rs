@@ -55,6 +55,13 @@ struct Args {
     /// The battery voltage every vehicle reports (`pm.vbat`).
     #[arg(long, default_value_t = 4.1)]
     vbat: f32,
+    /// Vehicle INDEX reports VOLTS instead (`INDEX=VOLTS`, repeatable): a low battery.
+    #[arg(long = "vbat-of", value_name = "INDEX=VOLTS")]
+    vbat_of: Vec<String>,
+    /// Leave body INDEX out of every published mocap frame (repeatable): a body the
+    /// mocap system does not see (recorded as `null`, like an occluded one).
+    #[arg(long = "hide-body", value_name = "INDEX")]
+    hide_body: Vec<usize>,
     /// Vehicles do not move (the latency bench).
     #[arg(long)]
     freeze: bool,
@@ -129,6 +136,19 @@ fn main() -> ExitCode {
     }
 }
 
+fn parse_vbat_of(s: &str, n: usize) -> anyhow::Result<(usize, f32)> {
+    if let Some((i, v)) = s.split_once('=') {
+        if let (Ok(i), Ok(v)) = (i.trim().parse::<usize>(), v.trim().parse::<f32>()) {
+            if i < n && v.is_finite() {
+                return Ok((i, v));
+            }
+        }
+    }
+    Err(anyhow!(
+        "--vbat-of {s:?}: expected INDEX=VOLTS with INDEX below {n}"
+    ))
+}
+
 fn parse_toggle(s: &str) -> anyhow::Result<(usize, f64, f64)> {
     let p: Vec<&str> = s.split(':').collect();
     if let [i, m, t] = p[..] {
@@ -150,6 +170,14 @@ async fn run(args: Args) -> anyhow::Result<()> {
         return Err(anyhow!("{} ports for {n} vehicles", args.ports.len()));
     }
     let toggle = args.toggle.as_deref().map(parse_toggle).transpose()?;
+    let mut vbat = vec![args.vbat; n];
+    for s in &args.vbat_of {
+        let (i, v) = parse_vbat_of(s, n)?;
+        vbat[i] = v;
+    }
+    if let Some(&i) = args.hide_body.iter().find(|&&i| i >= n) {
+        return Err(anyhow!("--hide-body {i}: there are {n} bodies"));
+    }
     let rec = Recorder(match &args.record {
         Some(p) => Some(Arc::new(Mutex::new(std::io::BufWriter::new(
             std::fs::File::create(p).map_err(|e| anyhow!("{}: {e}", p.display()))?,
@@ -178,7 +206,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
             port,
             sock,
             start,
-            args.vbat,
+            vbat[i],
             shared[i].clone(),
             tx.clone(),
             rec.clone(),
@@ -258,8 +286,9 @@ async fn run(args: Args) -> anyhow::Result<()> {
             let pos: Vec<serde_json::Value> = f
                 .bodies
                 .iter()
-                .map(|b| {
-                    if b.occluded {
+                .enumerate()
+                .map(|(k, b)| {
+                    if b.occluded || args.hide_body.contains(&k) {
                         serde_json::Value::Null
                     } else {
                         json!(b.position)
@@ -274,6 +303,13 @@ async fn run(args: Args) -> anyhow::Result<()> {
                 rec.line(
                     json!({"t_ns": t, "kind": "toggle", "body": body, "on": on, "frame": f.frame_number}),
                 );
+            }
+            if !args.hide_body.is_empty() {
+                let mut k = 0;
+                f.bodies.retain(|_| {
+                    k += 1;
+                    !args.hide_body.contains(&(k - 1))
+                });
             }
             let _ = frames.put(encode(&f)).await;
         }

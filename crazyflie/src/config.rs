@@ -10,6 +10,9 @@
 //! [safety]                            # optional: the envelope (crate::safety::Limits)
 //! fence_min = [-1.5, -2.0, -0.05]
 //! fence_max = [1.5, 2.0, 1.45]
+//! [preflight]                         # optional: crate::preflight::PreflightLimits
+//! required = true                     # no take-off before every check passes
+//! mocap_rate_hz = [80.0, 120.0]
 //!
 //! [[radio]]                           # one Crazyradio (or one CrazySim host)
 //! broadcast = "radio://0/80"          # optional; see below
@@ -33,6 +36,7 @@ use std::net::SocketAddr;
 use serde::Deserialize;
 
 use crate::core::{Flight, VehicleSpec};
+use crate::preflight::PreflightLimits;
 use crate::safety::Limits;
 
 /// A link address the bridge can open.
@@ -76,6 +80,8 @@ pub struct BridgeConfig {
     pub battery_period_ms: u64,
     pub flight: Flight,
     pub limits: Limits,
+    /// The checks before take-off (`[preflight]`; required unless `required = false`).
+    pub preflight: PreflightLimits,
     pub radios: Vec<RadioConfig>,
 }
 
@@ -99,7 +105,24 @@ struct Raw {
     #[serde(default)]
     safety: RawSafety,
     #[serde(default)]
+    preflight: RawPreflight,
+    #[serde(default)]
     radio: Vec<RawRadio>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawPreflight {
+    required: Option<bool>,
+    mocap_rate_hz: Option<[f64; 2]>,
+    window_s: Option<f64>,
+    mocap_max_age_s: Option<f64>,
+    latency_warn_ms: Option<f64>,
+    latency_max_ms: Option<f64>,
+    link_quality_warn: Option<f64>,
+    link_quality_min: Option<f64>,
+    battery_margin_v: Option<f64>,
+    stats_max_age_s: Option<f64>,
 }
 
 fn d_rate() -> f64 {
@@ -272,6 +295,23 @@ impl BridgeConfig {
         limits
             .check()
             .map_err(|e| ConfigError(format!("[safety]: {e}")))?;
+        let d = PreflightLimits::default();
+        let p = raw.preflight;
+        let preflight = PreflightLimits {
+            required: p.required.unwrap_or(d.required),
+            mocap_rate_hz: p.mocap_rate_hz.unwrap_or(d.mocap_rate_hz),
+            window_s: p.window_s.unwrap_or(d.window_s),
+            mocap_max_age_s: p.mocap_max_age_s.unwrap_or(d.mocap_max_age_s),
+            latency_warn_ms: p.latency_warn_ms.unwrap_or(d.latency_warn_ms),
+            latency_max_ms: p.latency_max_ms.unwrap_or(d.latency_max_ms),
+            link_quality_warn: p.link_quality_warn.unwrap_or(d.link_quality_warn),
+            link_quality_min: p.link_quality_min.unwrap_or(d.link_quality_min),
+            battery_margin_v: p.battery_margin_v.unwrap_or(d.battery_margin_v),
+            stats_max_age_s: p.stats_max_age_s.unwrap_or(d.stats_max_age_s),
+        };
+        preflight
+            .check()
+            .map_err(|e| ConfigError(format!("[preflight]: {e}")))?;
         if 1.0 / raw.rate_hz >= limits.hold_after_s {
             return err(
                 "rate_hz is too low for the command watchdog: one tick must be shorter than hold_after_s",
@@ -342,6 +382,7 @@ impl BridgeConfig {
             battery_period_ms: raw.battery_period_ms,
             flight,
             limits,
+            preflight,
             radios,
         })
     }
@@ -470,6 +511,11 @@ pose_id = 3
                 format!("[flight]\ntakeoff_height = 2.0\n{v}"),
                 "above the geofence",
             ),
+            (
+                format!("[preflight]\nmocap_rate_hz = [120.0, 80.0]\n{v}"),
+                "[preflight]: mocap_rate_hz",
+            ),
+            (format!("[preflight]\nbogus = 1\n{v}"), "unknown field"),
         ] {
             match BridgeConfig::parse(&text) {
                 Err(e) => assert!(e.to_string().contains(needle), "{text:?}: {e}"),

@@ -29,6 +29,7 @@ use skein_protocol::{cmd_flags, CmdVel, MocapFrame, RadioPhase, RadioVehicle};
 
 use crate::frame;
 use crate::packets::{self, PackedPose};
+use crate::preflight::{self, Battery, Inputs, MocapWindow, PreflightLimits};
 use crate::safety::{Action, Envelope, Limits, LimitsError, Reason, State};
 
 /// One vehicle a radio serves.
@@ -144,6 +145,8 @@ pub enum CoreError {
     Flight(&'static str),
     #[error("a radio needs at least one vehicle")]
     NoVehicles,
+    #[error("[preflight]: {0}")]
+    Preflight(String),
 }
 
 /// Why a command was not taken.
@@ -188,6 +191,13 @@ struct Vehicle {
     commands: u64,
     stale_commands: u64,
     handovers: u64,
+    /// The link's latest numbers (echo round trip, ACK rate, supervisor bits) and when.
+    latency_ms: Option<f64>,
+    link_quality: Option<f64>,
+    supervisor: Option<u16>,
+    stats_t: Option<f64>,
+    /// A radio link: it must report its ACK rate before take-off.
+    quality_expected: bool,
 }
 
 impl Vehicle {
@@ -197,7 +207,13 @@ impl Vehicle {
 }
 
 /// What a radio's vehicles need before a take-off, checked every tick while waiting.
-fn not_ready(v: &Vehicle, t: f64, limits: &Limits) -> Option<&'static str> {
+/// `preflight`: the vehicle's preflight checks, when the bridge requires them.
+fn not_ready(
+    v: &Vehicle,
+    t: f64,
+    limits: &Limits,
+    preflight: Option<&[preflight::Check]>,
+) -> Option<&'static str> {
     if !v.link_up {
         return Some("link-down");
     }
@@ -206,6 +222,17 @@ fn not_ready(v: &Vehicle, t: f64, limits: &Limits) -> Option<&'static str> {
     };
     if (0..3).any(|k| p.pos[k] < limits.fence_min[k] || p.pos[k] > limits.fence_max[k]) {
         return Some("outside-geofence");
+    }
+    if let Some(c) = preflight.and_then(preflight::first_failure) {
+        return Some(match c.name {
+            "mocap-rate" => "preflight-mocap-rate",
+            "tracking" => "preflight-tracking",
+            "latency" => "preflight-latency",
+            "link-quality" => "preflight-link-quality",
+            "battery" => "preflight-battery",
+            "supervisor" => "preflight-supervisor",
+            _ => "preflight",
+        });
     }
     if !v.last_fresh_cmd.is_some_and(|c| t - c <= limits.hold_after_s) {
         return Some("no-command");
@@ -233,6 +260,10 @@ pub struct RadioCore {
     /// so a vehicle at height waits for the whole swarm (what the simulated world does by
     /// starting formation flight once all are up).
     swarm_up: bool,
+    /// Take off only once every vehicle's preflight checks pass ([`crate::preflight`]).
+    preflight: Option<PreflightLimits>,
+    /// The recent mocap frames, for the preflight's rate and tracking checks.
+    mocap_window: MocapWindow,
 }
 
 /// How long a vehicle at take-off height waits for the rest of the swarm to leave the
@@ -290,8 +321,14 @@ impl RadioCore {
                 commands: 0,
                 stale_commands: 0,
                 handovers: 0,
+                latency_ms: None,
+                link_quality: None,
+                supervisor: None,
+                stats_t: None,
+                quality_expected: false,
             })
-            .collect();
+            .collect::<Vec<Vehicle>>();
+        let bodies = vehicles.iter().map(|v| v.spec.body.clone()).collect();
         Ok(RadioCore {
             flight,
             limits,
@@ -300,7 +337,78 @@ impl RadioCore {
             pose_broadcasts: 0,
             bad_poses: 0,
             swarm_up: false,
+            preflight: None,
+            mocap_window: MocapWindow::new(bodies, PreflightLimits::default().window_s),
         })
+    }
+
+    /// Take off only once every vehicle's preflight checks pass. `radio_links`: the agents
+    /// whose links are Crazyradio links (they must report an ACK rate).
+    pub fn require_preflight(&mut self, p: PreflightLimits, radio_links: &[u32]) -> Result<(), CoreError> {
+        p.check().map_err(CoreError::Preflight)?;
+        self.mocap_window = MocapWindow::new(
+            self.vehicles.iter().map(|v| v.spec.body.clone()).collect(),
+            p.window_s,
+        );
+        for v in &mut self.vehicles {
+            v.quality_expected = radio_links.contains(&v.spec.agent);
+        }
+        self.preflight = p.required.then_some(p);
+        Ok(())
+    }
+
+    /// The link's numbers for `agent`'s vehicle, measured at `t`.
+    pub fn on_link_stats(
+        &mut self,
+        agent: u32,
+        latency_ms: Option<f64>,
+        link_quality: Option<f64>,
+        supervisor: Option<u16>,
+        t: f64,
+    ) {
+        if let Some(v) = self.vehicle(agent) {
+            v.latency_ms = latency_ms;
+            v.link_quality = link_quality;
+            v.supervisor = supervisor;
+            v.stats_t = Some(t);
+        }
+    }
+
+    /// Every vehicle's preflight checks at `t` (whether or not the bridge requires them),
+    /// in the order of [`RadioCore::agents`].
+    pub fn preflight(&self, t: f64) -> Vec<(u32, Vec<preflight::Check>)> {
+        (0..self.vehicles.len())
+            .map(|i| (self.vehicles[i].spec.agent, self.preflight_of(i, t)))
+            .collect()
+    }
+
+    fn preflight_of(&self, i: usize, t: f64) -> Vec<preflight::Check> {
+        let v = &self.vehicles[i];
+        let p = self.preflight.clone().unwrap_or_default();
+        preflight::evaluate(
+            &p,
+            Battery {
+                warning_v: self.limits.battery_warning_v,
+                critical_v: self.limits.battery_critical_v,
+            },
+            &Inputs {
+                mocap: self.mocap_window.body(i, t),
+                link_up: v.link_up,
+                vbat: v.vbat,
+                latency_ms: v.latency_ms,
+                link_quality: v.link_quality,
+                quality_expected: v.quality_expected,
+                supervisor: v.supervisor,
+                stats_age_s: Some(v.stats_t.map_or(f64::INFINITY, |s| t - s)),
+                on_ground: v.phase == RadioPhase::Waiting,
+            },
+        )
+    }
+
+    /// Why vehicle `i` is not ready to take off (`None`: ready).
+    fn waiting_reason(&self, i: usize, t: f64) -> Option<&'static str> {
+        let checks = self.preflight.as_ref().map(|_| self.preflight_of(i, t));
+        not_ready(&self.vehicles[i], t, &self.limits, checks.as_deref())
     }
 
     pub fn agents(&self) -> Vec<u32> {
@@ -360,6 +468,7 @@ impl RadioCore {
     /// external-pose broadcasts for them (bodies of other radios are not ours to send).
     pub fn on_mocap(&mut self, f: &MocapFrame, t: f64) -> Vec<Packet> {
         self.mocap_frames += 1;
+        self.mocap_window.push(f, t);
         let ground = self.flight.airborne_z;
         self.swarm_up = f
             .bodies
@@ -496,10 +605,7 @@ impl RadioCore {
         let all_waiting = self.vehicles.iter().all(|v| v.phase == RadioPhase::Waiting);
         if all_waiting
             && flight.auto_takeoff
-            && self
-                .vehicles
-                .iter()
-                .all(|v| not_ready(v, t, &self.limits).is_none())
+            && (0..self.vehicles.len()).all(|i| self.waiting_reason(i, t).is_none())
         {
             for v in &mut self.vehicles {
                 // The envelope starts now; the watchdog clock is the bridge's during take-off.
@@ -620,9 +726,10 @@ impl RadioCore {
     pub fn report(&self, t: f64) -> Vec<RadioVehicle> {
         self.vehicles
             .iter()
-            .map(|v| {
+            .enumerate()
+            .map(|(i, v)| {
                 let reason = match v.phase {
-                    RadioPhase::Waiting => not_ready(v, t, &self.limits).unwrap_or("").to_owned(),
+                    RadioPhase::Waiting => self.waiting_reason(i, t).unwrap_or("").to_owned(),
                     _ => v.reason.map(|r| r.name().to_owned()).unwrap_or_default(),
                 };
                 RadioVehicle {
@@ -789,6 +896,115 @@ mod tests {
                 assert!(self.t < 3.0, "never handed to the agents");
             }
         }
+    }
+
+    #[test]
+    fn with_preflight_required_take_off_waits_until_every_check_passes() {
+        let mut core = RadioCore::new(specs(2), Limits::default(), Flight::default()).unwrap();
+        core.require_preflight(PreflightLimits::default(), &[]).unwrap();
+        for i in 0..2 {
+            core.on_battery(i, 4.1, 0.0);
+            assert!(core.link_up(i, 0.0).is_empty());
+        }
+        let mut n = 0u64;
+        // Everything the bridge always wanted (link, mocap, commands, battery), but the
+        // mocap at 50 Hz and no link numbers yet: no take-off, and the reason says why.
+        let mut run = |core: &mut RadioCore, secs: f64, every: u64, stats: bool| {
+            let mut out = Vec::new();
+            let mut t = 0.0;
+            for _ in 0..(secs * 100.0) as usize {
+                n += 1;
+                t = n as f64 / 100.0;
+                if n.is_multiple_of(every) {
+                    let mut f = frame_at(2, 0.0, &[0.0, 0.3]);
+                    f.timestamp_us = n * 10_000;
+                    core.on_mocap(&f, t);
+                }
+                for a in 0..2 {
+                    core.on_command(&cmd(a, [0.0; 3], 0), t).unwrap();
+                    if stats && n.is_multiple_of(100) {
+                        core.on_link_stats(a, Some(1.0), None, Some(crate::preflight::SUP_CAN_FLY), t);
+                    }
+                }
+                out.extend(core.tick(t));
+            }
+            (out, t)
+        };
+        let (out, t1) = run(&mut core, 2.0, 2, false);
+        assert!(out.is_empty(), "{out:?}");
+        assert_eq!(core.report(t1)[0].reason, "preflight-mocap-rate");
+        let (out, t2) = run(&mut core, 2.0, 2, true);
+        assert!(out.is_empty(), "{out:?}");
+        assert_eq!(core.report(t2)[1].reason, "preflight-mocap-rate");
+        let checks = core.preflight(t2);
+        assert!(checks[0]
+            .1
+            .iter()
+            .all(|c| c.name == "mocap-rate" || c.verdict != crate::preflight::Verdict::Fail));
+        // 100 Hz: the checks pass once the window has filled, then the take-off.
+        let (out, _) = run(&mut core, 2.0, 1, true);
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert!(out.iter().all(|(_, c)| matches!(c, Cmd::TakeOff { .. })));
+        // Without `required` the same radio would have taken off at once (the old rule).
+        let mut free = RadioCore::new(specs(1), Limits::default(), Flight::default()).unwrap();
+        free.require_preflight(
+            PreflightLimits {
+                required: false,
+                ..PreflightLimits::default()
+            },
+            &[],
+        )
+        .unwrap();
+        free.on_battery(0, 4.1, 0.0);
+        free.link_up(0, 0.0);
+        free.on_mocap(&frame_at(1, 0.0, &[0.0]), 0.01);
+        free.on_command(&cmd(0, [0.0; 3], 0), 0.01).unwrap();
+        assert_eq!(free.tick(0.01).len(), 1);
+    }
+
+    #[test]
+    fn preflight_fails_name_the_check_for_battery_supervisor_and_a_missing_body() {
+        let mut core = RadioCore::new(specs(3), Limits::default(), Flight::default()).unwrap();
+        core.require_preflight(PreflightLimits::default(), &[1]).unwrap();
+        for i in 0..3 {
+            core.link_up(i, 0.0);
+        }
+        core.on_battery(0, 3.75, 0.0);
+        core.on_battery(1, 4.1, 0.0);
+        core.on_battery(2, 4.1, 0.0);
+        let mut t = 0.0;
+        for k in 1..=200u64 {
+            t = k as f64 / 100.0;
+            // cf3 is never in the frames.
+            let mut f = frame_at(2, 0.0, &[0.0, 0.3]);
+            f.timestamp_us = k * 10_000;
+            core.on_mocap(&f, t);
+            if k.is_multiple_of(100) {
+                core.on_link_stats(0, Some(1.0), None, Some(crate::preflight::SUP_CAN_FLY), t);
+                // Agent 1's radio link reports no ACK statistics, and it is locked.
+                core.on_link_stats(1, Some(1.0), None, Some(crate::preflight::SUP_IS_LOCKED), t);
+                core.on_link_stats(2, Some(1.0), None, Some(crate::preflight::SUP_CAN_FLY), t);
+            }
+            for a in 0..3 {
+                core.on_command(&cmd(a, [0.0; 3], 0), t).unwrap();
+            }
+            assert!(core.tick(t).is_empty());
+        }
+        let r = core.report(t);
+        assert_eq!(r[0].reason, "preflight-battery");
+        assert_eq!(r[1].reason, "preflight-link-quality");
+        assert_eq!(r[2].reason, "no-mocap", "the envelope's own rule comes first");
+        let c = core.preflight(t);
+        let fails = |i: usize| -> Vec<&str> {
+            c[i].1
+                .iter()
+                .filter(|c| c.verdict == crate::preflight::Verdict::Fail)
+                .map(|c| c.name)
+                .collect()
+        };
+        assert_eq!(fails(0), ["battery"]);
+        assert_eq!(fails(1), ["link-quality", "supervisor"]);
+        assert_eq!(fails(2), ["mocap-rate", "tracking"]);
     }
 
     #[test]

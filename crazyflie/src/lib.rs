@@ -12,6 +12,9 @@
 //!   bridge's own command watchdog that acts before the firmware's 0.5 s).
 //! - [`core`]: one radio's bridge logic, pure: what goes on the radio at each tick and for
 //!   each mocap frame (setpoints, hand-over, take-off and landing, e-stop, packed poses).
+//! - [`preflight`]: the checks before take-off (mocap rate and tracking per body, link
+//!   latency and quality, battery, the firmware's supervisor), shared by the bridge, which
+//!   takes off only once they pass, and `skein preflight`, which shows them.
 //! - [`config`]: the configuration file (radios, vehicles, agents, mocap bodies, limits).
 //!
 //! And the process around them (`skein-crazyflie`): [`link`] (radio, USB and CrazySim-style
@@ -23,6 +26,7 @@ pub mod frame;
 pub mod link;
 pub mod node;
 pub mod packets;
+pub mod preflight;
 pub mod safety;
 
 /// The link crate the packets are built on, for users of [`packets`].

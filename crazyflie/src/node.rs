@@ -75,6 +75,7 @@ enum Event {
         radio: usize,
         agent: u32,
         stats: LinkStats,
+        at: Instant,
     },
 }
 
@@ -104,12 +105,21 @@ impl BridgeNode {
             .iter()
             .enumerate()
             .map(|(r, radio)| {
-                RadioCore::new(
+                let mut core = RadioCore::new(
                     radio.vehicles.iter().map(|v| v.spec.clone()).collect(),
                     config.limits.clone(),
                     config.flight.clone(),
                 )
-                .map_err(|e| anyhow!("radio {r}: {e}"))
+                .map_err(|e| anyhow!("radio {r}: {e}"))?;
+                let radio_links: Vec<u32> = radio
+                    .vehicles
+                    .iter()
+                    .filter(|v| matches!(v.uri, LinkUri::Radio { .. }))
+                    .map(|v| v.spec.agent)
+                    .collect();
+                core.require_preflight(config.preflight.clone(), &radio_links)
+                    .map_err(|e| anyhow!("radio {r}: {e}"))?;
+                Ok(core)
             })
             .collect()
     }
@@ -308,7 +318,8 @@ impl BridgeNode {
                                 cores[radio].link_down(agent, t_of(at));
                             }
                         }
-                        Event::Stats { radio, agent, stats: s } => {
+                        Event::Stats { radio, agent, stats: s, at } => {
+                            cores[radio].on_link_stats(agent, s.latency_ms, s.quality, s.supervisor, t_of(at));
                             stats.insert((radio, agent), s);
                         }
                     }
@@ -547,6 +558,7 @@ async fn health_task(radio: usize, agent: u32, cf: Arc<Crazyflie>, events: mpsc:
                 latency_ms,
                 supervisor,
             },
+            at: Instant::now(),
         });
     }
 }

@@ -67,6 +67,7 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
             scenario: SCENARIO.into(),
             fake_args: Vec::new(),
             rate_hz: 50.0,
+            agents: true,
         },
     );
     let all: Vec<u32> = (0..5).collect();

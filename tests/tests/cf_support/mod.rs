@@ -36,6 +36,8 @@ pub struct Seen {
     pub yaw: BTreeMap<String, f64>,
     /// Every agent command, with the time the test received it.
     pub cmds: Vec<(u64, CmdVel)>,
+    /// Every (agent, phase) any telemetry message showed.
+    pub phases: Vec<(u32, RadioPhase)>,
 }
 
 impl Seen {
@@ -136,10 +138,17 @@ pub struct Layout {
     pub fake_args: Vec<String>,
     /// The bridge's setpoint rate.
     pub rate_hz: f64,
+    /// Start `skein-sensing` and one `skein-agent` per vehicle (false: the bridge waits
+    /// for commands forever; enough for preflight).
+    pub agents: bool,
 }
 
 pub struct Swarm {
     pub dir: PathBuf,
+    /// The router's endpoint, the logins, the bridge's file.
+    pub ep: String,
+    pub secrets: Secrets,
+    pub bridge_cfg: PathBuf,
     pub keys: Keys,
     pub ports: Vec<u16>,
     pub broadcast: Vec<u16>,
@@ -200,7 +209,13 @@ impl Swarm {
             .declare_subscriber(format!("{}/radio/*/telemetry", keys.prefix()))
             .callback(move |m| {
                 if let Ok(t) = decode::<RadioTelemetry>(&m.payload().to_bytes()) {
-                    s.lock().unwrap().telemetry.insert(t.radio, t);
+                    let mut s = s.lock().unwrap();
+                    for v in &t.vehicles {
+                        if !s.phases.contains(&(v.agent, v.phase)) {
+                            s.phases.push((v.agent, v.phase));
+                        }
+                    }
+                    s.telemetry.insert(t.radio, t);
                 }
             })
             .background()
@@ -278,21 +293,23 @@ impl Swarm {
             .stderr(log)
             .spawn()
             .unwrap();
-        let (mut args, env) = conn(Role::Sensing);
-        args.extend(strings(&[
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--clock",
-            "realtime",
-        ]));
-        others.push(spawn_logged(
-            &bin("skein-sensing"),
-            &args,
-            &env,
-            &dir.join("sensing.log"),
-        ));
         let mut agents = Vec::new();
-        for i in 0..n as u32 {
+        if layout.agents {
+            let (mut args, env) = conn(Role::Sensing);
+            args.extend(strings(&[
+                "--scenario",
+                scenario.to_str().unwrap(),
+                "--clock",
+                "realtime",
+            ]));
+            others.push(spawn_logged(
+                &bin("skein-sensing"),
+                &args,
+                &env,
+                &dir.join("sensing.log"),
+            ));
+        }
+        for i in (0..n as u32).filter(|_| layout.agents) {
             let (mut args, env) = conn(Role::Agent(i));
             args.extend(strings(&[
                 "--id",
@@ -317,6 +334,9 @@ impl Swarm {
         ));
         Swarm {
             dir,
+            ep,
+            secrets,
+            bridge_cfg,
             keys,
             ports,
             broadcast,
@@ -346,6 +366,33 @@ impl Swarm {
                 self.dir.display()
             );
         }
+    }
+
+    /// Run `skein preflight` on this swarm with the observer's (read-only) login: its exit
+    /// code and what it printed.
+    pub fn preflight(&self, timeout_s: f64) -> (i32, String) {
+        let out = std::process::Command::new(bin("skein"))
+            .args(strings(&[
+                "preflight",
+                "--connect",
+                &self.ep,
+                "--swarm",
+                self.keys.prefix().trim_start_matches("skein/v1/"),
+                "--config",
+                self.bridge_cfg.to_str().unwrap(),
+                "--timeout",
+                &timeout_s.to_string(),
+            ]))
+            .envs(login_env(self.secrets.credentials(Role::Observer)))
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out.status.code().unwrap_or(-1), text)
     }
 
     pub fn operator(&self, action: OperatorAction) {

@@ -1,0 +1,226 @@
+//! `skein preflight` and the bridge's take-off gate, against the fake Crazyflie firmware and
+//! the real radio bridge on a loopback router (default-deny ACL, one login per process;
+//! `skein preflight` runs with the observer's read-only login). Two radios, 3 + 2 vehicles,
+//! as in `crazyflie_bridge.rs`.
+//!
+//! - a healthy swarm passes (exit 0), and the bridge's own checks pass too: without agents
+//!   the only thing it still waits for is their commands;
+//! - a low battery on one vehicle and a body missing from the mocap fail (exit 1), naming
+//!   the vehicle and the check; the bridge waits for the same reason;
+//! - a 50 Hz mocap fails every vehicle's rate check, and with sensing and five agents
+//!   commanding, everything else ready, the bridge never takes off.
+//!
+//! Waits are on conditions with generous deadlines; nothing is timed by a sleep.
+
+mod cf_support;
+
+use std::time::Duration;
+
+use cf_support::*;
+use skein_protocol::RadioPhase;
+use skein_tests::*;
+
+const RADIOS: [&[u32]; 2] = [&[0, 1, 2], &[3, 4]];
+
+fn scenario(mocap_hz: f64) -> String {
+    format!(
+        "
+duration_s = 300.0
+seed = 7
+[start]
+positions = [[1.0, 1.5, 0.0], [0.5, 1.5, 0.0], [0.0, 1.5, 0.0], [-0.5, 1.5, 0.0], [-1.0, 1.5, 0.0]]
+[vehicle]
+model = 'quadrotor'
+max_speed = 0.5
+radius = 0.1
+[sensing]
+source = 'vicon'
+frame = 'level'
+yaw = 'random'
+[mocap]
+rate_hz = {mocap_hz}
+noise_std = 0.0005
+rotation_noise_deg = 0.0
+latency_s = 0.004
+jitter_s = 0.001
+[avoidance]
+radius = 0.45
+activation = 0.55
+[clock]
+mode = 'realtime'
+rate_hz = 50.0
+[mission]
+takeoff_height = 0.7
+"
+    )
+}
+
+fn start(name: &str, mocap_hz: f64, fake_args: &[&str], agents: bool) -> Swarm {
+    Swarm::start(
+        name,
+        Layout {
+            radios: RADIOS.iter().map(|r| r.to_vec()).collect(),
+            scenario: scenario(mocap_hz),
+            fake_args: strings(fake_args),
+            rate_hz: 50.0,
+            agents,
+        },
+    )
+}
+
+/// The table row of `agent` (it starts with the agent's id and its body's name).
+fn row(out: &str, agent: u32) -> &str {
+    let body = format!("cf{}", agent + 1);
+    out.lines()
+        .find(|l| {
+            let mut w = l.split_whitespace();
+            w.next() == Some(&agent.to_string()) && w.next() == Some(&body)
+        })
+        .unwrap_or_else(|| panic!("no row for agent {agent}:\n{out}"))
+}
+
+fn no_take_off(rec: &[Rec]) {
+    for r in rec {
+        if let Rec::Event { vehicle, event, .. } = r {
+            assert_ne!(event, "takeoff", "vehicle {vehicle} took off");
+        }
+        if let Rec::Rx { bytes, vehicle, .. } = r {
+            // High-level commander (port 8), type 7: take-off.
+            assert!(
+                !(bytes.first() == Some(&0x80) && bytes.get(1) == Some(&0x07)),
+                "a take-off went out to {vehicle:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn preflight_passes_on_a_healthy_fake_swarm() {
+    let _g = heavy();
+    let mut swarm = start("pfok", 100.0, &[], false);
+    // The bridge connected to every vehicle and heard its battery and link numbers; its own
+    // preflight passed, so without agents all it waits for is their commands.
+    swarm.wait(
+        Duration::from_secs(60),
+        "every vehicle waits only for its agent",
+        |s| {
+            (0..5).all(|a| {
+                s.vehicle(a).is_some_and(|v| {
+                    v.phase == RadioPhase::Waiting
+                        && v.reason == "no-command"
+                        && v.latency_ms.is_some()
+                        && v.supervisor.is_some()
+                })
+            })
+        },
+    );
+    let (code, out) = swarm.preflight(30.0);
+    println!("{out}");
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("preflight: PASS"), "{out}");
+    for a in 0..5 {
+        let r = row(&out, a);
+        assert_eq!(r.matches("PASS").count(), 6, "agent {a}: {r}");
+        assert!(r.contains("waiting (no-command)"), "agent {a}: {r}");
+        // The fake's 100 Hz on the mocap clock, counted by `skein preflight` itself.
+        let hz: f64 = r
+            .split_whitespace()
+            .nth(4)
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("{r}"));
+        assert!((hz - 100.0).abs() < 3.0, "agent {a}: {hz} Hz");
+        assert!(r.contains("4.10 V"), "agent {a}: {r}");
+    }
+    no_take_off(&swarm.stop_fake());
+}
+
+#[test]
+fn preflight_fails_on_a_low_battery_and_a_body_missing_from_mocap() {
+    let _g = heavy();
+    let mut swarm = start(
+        "pflow",
+        100.0,
+        &["--vbat-of", "2=3.75", "--hide-body", "3"],
+        false,
+    );
+    swarm.wait(
+        Duration::from_secs(60),
+        "the bridge holds vehicle 2 for its battery and 3 for its mocap",
+        |s| {
+            let reason = |a| s.vehicle(a).map(|v| v.reason.clone()).unwrap_or_default();
+            reason(2) == "preflight-battery"
+                && reason(3) == "no-mocap"
+                && [0, 1, 4].iter().all(|&a| reason(a) == "no-command")
+        },
+    );
+    let (code, out) = swarm.preflight(5.0);
+    println!("{out}");
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("preflight: FAIL"), "{out}");
+    let has = |s: &str| out.lines().any(|l| l.starts_with(s));
+    assert!(
+        has("FAIL agent 2 (cf3) battery: 3.75 V (below the 3.8 V warning level"),
+        "{out}"
+    );
+    assert!(has("FAIL agent 3 (cf4) tracking: missing"), "{out}");
+    assert!(has("FAIL agent 3 (cf4) mocap-rate"), "{out}");
+    for a in [0, 1, 4] {
+        assert!(!out.contains(&format!("FAIL agent {a} ")), "agent {a}: {out}");
+        assert_eq!(row(&out, a).matches("PASS").count(), 6, "{out}");
+    }
+    assert!(row(&out, 2).contains("waiting (preflight-battery)"), "{out}");
+    no_take_off(&swarm.stop_fake());
+}
+
+#[test]
+fn the_bridge_does_not_take_off_before_preflight_passes() {
+    let _g = heavy();
+    // Mocap at 50 Hz: the agents measure and command (sensing does not mind the rate), the
+    // links, batteries and supervisors are fine; only the preflight's rate check fails.
+    let mut swarm = start("pfgate", 50.0, &[], true);
+    swarm.wait(
+        Duration::from_secs(90),
+        "every agent commands its waiting vehicle for 4 s",
+        |s| {
+            (0..5).all(|a| {
+                s.vehicle(a).is_some_and(|v| {
+                    v.phase == RadioPhase::Waiting
+                        && v.reason == "preflight-mocap-rate"
+                        && v.commands.saturating_sub(v.stale_commands) >= 200
+                        && v.cmd_age_s.is_some_and(|c| c < 1.0)
+                })
+            })
+        },
+    );
+    let (code, out) = swarm.preflight(5.0);
+    println!("{out}");
+    assert_eq!(code, 1, "{out}");
+    for a in 0..5 {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(&format!("FAIL agent {a} (cf{}) mocap-rate: ", a + 1)))
+            .unwrap_or_else(|| panic!("agent {a}: {out}"));
+        assert!(line.contains("outside 80-120 Hz"), "{line}");
+        let hz: f64 = line
+            .split("mocap-rate: ")
+            .nth(1)
+            .and_then(|x| x.split_whitespace().next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("{line}"));
+        assert!((hz - 50.0).abs() < 3.0, "{line}");
+        assert_eq!(
+            out.matches(&format!("FAIL agent {a} ")).count(),
+            1,
+            "only the rate fails: {out}"
+        );
+    }
+    {
+        let s = swarm.seen.lock().unwrap();
+        assert!(
+            s.phases.iter().all(|(_, p)| *p == RadioPhase::Waiting),
+            "{:?}",
+            s.phases
+        );
+    }
+    no_take_off(&swarm.stop_fake());
+}
