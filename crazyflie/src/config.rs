@@ -10,6 +10,7 @@
 //! [safety]                            # optional: the envelope (crate::safety::Limits)
 //! fence_min = [-1.5, -2.0, -0.05]
 //! fence_max = [1.5, 2.0, 1.45]
+//! swarm_land = true                   # one vehicle grounded by its envelope lands them all
 //! [preflight]                         # optional: crate::preflight::PreflightLimits
 //! required = true                     # no take-off before every check passes
 //! mocap_rate_hz = [80.0, 120.0]
@@ -82,6 +83,9 @@ pub struct BridgeConfig {
     pub limits: Limits,
     /// The checks before take-off (`[preflight]`; required unless `required = false`).
     pub preflight: PreflightLimits,
+    /// `[safety] swarm_land` (default true): once a vehicle that took off leaves formation
+    /// flight for a reason of its own, land every vehicle of every radio of this process.
+    pub swarm_land: bool,
     pub radios: Vec<RadioConfig>,
 }
 
@@ -157,6 +161,7 @@ struct RawSafety {
     battery_debounce_s: Option<f64>,
     hold_after_s: Option<f64>,
     land_after_s: Option<f64>,
+    swarm_land: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -281,6 +286,7 @@ impl BridgeConfig {
         };
         let d = Limits::default();
         let s = raw.safety;
+        let swarm_land = s.swarm_land.unwrap_or(true);
         let limits = Limits {
             fence_min: s.fence_min.unwrap_or(d.fence_min),
             fence_max: s.fence_max.unwrap_or(d.fence_max),
@@ -383,6 +389,7 @@ impl BridgeConfig {
             flight,
             limits,
             preflight,
+            swarm_land,
             radios,
         })
     }

@@ -198,6 +198,10 @@ struct Vehicle {
     stats_t: Option<f64>,
     /// A radio link: it must report its ACK rate before take-off.
     quality_expected: bool,
+    /// The bridge sent it a take-off.
+    launched: bool,
+    /// Since when the mocap has shown it at or below `airborne_z` (None: above).
+    low_since: Option<f64>,
 }
 
 impl Vehicle {
@@ -326,6 +330,8 @@ impl RadioCore {
                 supervisor: None,
                 stats_t: None,
                 quality_expected: false,
+                launched: false,
+                low_since: None,
             })
             .collect::<Vec<Vehicle>>();
         let bodies = vehicles.iter().map(|v| v.spec.body.clone()).collect();
@@ -493,6 +499,11 @@ impl RadioCore {
                 yaw,
                 t,
             });
+            if b.position[2] > ground {
+                v.low_since = None;
+            } else if v.low_since.is_none() {
+                v.low_since = Some(t);
+            }
             if let Some(e) = &mut v.env {
                 e.pose(t, b.position);
             }
@@ -575,20 +586,48 @@ impl RadioCore {
     /// Land every airborne vehicle (the operator, or the bridge shutting down); vehicles
     /// still waiting will not take off any more.
     pub fn land_all(&mut self, t: f64) -> Vec<(u32, Cmd)> {
+        self.land_all_because(t, Reason::OperatorLand)
+    }
+
+    /// A vehicle that took off and is now landing, landed or stopped for a reason of its
+    /// own (its envelope, its link, a failed take-off), not because the operator or the
+    /// swarm rule grounded everyone: `(agent, reason)`. The swarm-level rule lands every
+    /// other vehicle then ([`RadioCore::land_all_because`] with [`Reason::SwarmLand`]).
+    pub fn left_formation(&self) -> Option<(u32, Reason)> {
+        self.vehicles.iter().find_map(|v| {
+            let grounded = matches!(
+                v.phase,
+                RadioPhase::Landing | RadioPhase::Landed | RadioPhase::Stopped
+            );
+            match v.reason {
+                Some(r)
+                    if v.launched
+                        && grounded
+                        && !matches!(r, Reason::Operator | Reason::OperatorLand | Reason::SwarmLand) =>
+                {
+                    Some((v.spec.agent, r))
+                }
+                _ => None,
+            }
+        })
+    }
+
+    /// [`RadioCore::land_all`], naming `reason`.
+    pub fn land_all_because(&mut self, t: f64, reason: Reason) -> Vec<(u32, Cmd)> {
         let flight = self.flight.clone();
         let mut out = Vec::new();
         for v in &mut self.vehicles {
             match v.phase {
                 RadioPhase::Waiting => {
                     v.phase = RadioPhase::Landed;
-                    v.reason = Some(Reason::OperatorLand);
+                    v.reason = Some(reason);
                 }
                 RadioPhase::TakingOff | RadioPhase::Flying | RadioPhase::Holding => {
                     if let Some(e) = &mut v.env {
-                        e.land_now(Reason::OperatorLand);
+                        e.land_now(reason);
                     }
                     v.phase = RadioPhase::Landing;
-                    v.reason = Some(Reason::OperatorLand);
+                    v.reason = Some(reason);
                     v.since = t;
                     out.push((v.spec.agent, land_cmd(v, &flight)));
                 }
@@ -617,6 +656,7 @@ impl RadioCore {
                 }
                 v.phase = RadioPhase::TakingOff;
                 v.since = t;
+                v.launched = true;
                 out.push((
                     v.spec.agent,
                     Cmd::TakeOff {
@@ -709,9 +749,17 @@ impl RadioCore {
                         }
                     }
                     // Down on the floor (by mocap) once the landing had its time: motors
-                    // off. (Earlier, a vehicle a few centimetres up would drop.) A lost
-                    // link cannot take it.
-                    if v.link_up && !airborne && v.pose.is_some() && t - v.since >= v.land_s + LAND_SETTLE_S {
+                    // off. (Earlier, a vehicle a few centimetres up would drop.) Down means
+                    // at or below `airborne_z` for LAND_SETTLE_S: a vehicle that lags its
+                    // landing plan crosses that height still descending. A lost link
+                    // cannot take it.
+                    let settled = v.low_since.is_some_and(|s| t - s >= LAND_SETTLE_S);
+                    if v.link_up
+                        && !airborne
+                        && settled
+                        && v.pose.is_some()
+                        && t - v.since >= v.land_s + LAND_SETTLE_S
+                    {
                         v.phase = RadioPhase::Landed;
                         v.since = t;
                         out.push((agent, Cmd::MotorsOff));
@@ -896,6 +944,45 @@ mod tests {
                 assert!(self.t < 3.0, "never handed to the agents");
             }
         }
+    }
+
+    #[test]
+    fn a_vehicle_grounded_by_its_envelope_is_named_for_the_swarm_rule_which_lands_the_rest() {
+        let mut s = Sim::new(3);
+        s.airborne();
+        assert_eq!(s.core.left_formation(), None);
+        // Agent 2 goes quiet: held, then landed by its envelope.
+        while s.core.phase(2) != Some(RadioPhase::Landing) {
+            s.step(&[0, 1], [0.0; 3]);
+            assert!(s.t < 10.0);
+        }
+        assert_eq!(s.core.left_formation(), Some((2, Reason::AgentSilent)));
+        let out = s.core.land_all_because(s.t, Reason::SwarmLand);
+        let landed: Vec<u32> = out.iter().map(|(a, _)| *a).collect();
+        assert_eq!(landed, [0, 1], "the others, once each: {out:?}");
+        assert!(out.iter().all(|(_, c)| matches!(c, Cmd::Land { .. })));
+        let r = s.core.report(s.t);
+        assert_eq!(
+            (r[0].reason.as_str(), r[1].reason.as_str()),
+            ("swarm-land", "swarm-land")
+        );
+        assert_eq!(r[2].reason, "agent-silent");
+        assert!(s
+            .step(&[0, 1], [0.1, 0.0, 0.0])
+            .iter()
+            .all(|(_, c)| !matches!(c, Cmd::Velocity(_))));
+        // The operator's landing or e-stop is no vehicle leaving on its own.
+        let mut s = Sim::new(2);
+        s.airborne();
+        s.core.land_all(s.t);
+        assert_eq!(s.core.left_formation(), None);
+        let mut s = Sim::new(2);
+        s.airborne();
+        s.core.estop_all(s.t);
+        assert_eq!(s.core.left_formation(), None);
+        // A radio that never took off has nobody leaving.
+        let s = Sim::new(2);
+        assert_eq!(s.core.left_formation(), None);
     }
 
     #[test]
@@ -1309,6 +1396,31 @@ mod tests {
             .all(|(_, c)| bytes(&c.packets()[0]) == vec![0x80, 0x03, 0x00]));
         assert!(s.core.all_down());
         assert_eq!(s.core.report(s.t)[0].reason, "operator-land");
+    }
+
+    #[test]
+    fn a_vehicle_that_lags_its_landing_gets_motors_off_only_once_it_has_settled() {
+        let mut s = Sim::new(1);
+        s.airborne();
+        let t_land = s.t;
+        s.core.land_all(s.t);
+        // Still at 0.3 m when the landing's time is over: motors stay on.
+        s.z = 0.3;
+        while s.t < t_land + 0.7 / 0.3 + LAND_SETTLE_S + 0.2 {
+            assert!(s.step(&[0], [0.0; 3]).is_empty());
+        }
+        // Just below `airborne_z`, maybe still descending: not yet.
+        s.z = 0.04;
+        let t_low = s.t + 0.01;
+        while s.t < t_low + LAND_SETTLE_S - 0.011 {
+            assert!(s.step(&[0], [0.0; 3]).is_empty(), "at {}", s.t - t_low);
+        }
+        s.z = 0.0;
+        let mut out = Vec::new();
+        for _ in 0..3 {
+            out.extend(s.step(&[0], [0.0; 3]));
+        }
+        assert_eq!(out, vec![(0, Cmd::MotorsOff)]);
     }
 
     #[test]

@@ -33,6 +33,7 @@ use zenoh::qos::{CongestionControl, Priority};
 use crate::config::{BridgeConfig, LinkUri};
 use crate::core::{Cmd, RadioCore, NOTIFY_REMAIN_VALID_MS};
 use crate::link::{self, Broadcaster};
+use crate::safety::Reason;
 
 pub struct BridgeNode {
     pub config: BridgeConfig,
@@ -232,6 +233,8 @@ impl BridgeNode {
         let mut leaving: Option<Instant> = None;
         let mut drops = Drops::default();
         let mut stats: BTreeMap<(usize, u32), LinkStats> = BTreeMap::new();
+        // The swarm-level rule fired (once: afterwards every vehicle is landing or down).
+        let mut swarm_landed = false;
         let send = |r: usize, out: Vec<(u32, Cmd)>| {
             for (agent, c) in out {
                 if let Some(tx) = vehicle_tx.get(&(r, agent)) {
@@ -329,6 +332,18 @@ impl BridgeNode {
                     for (r, core) in cores.iter_mut().enumerate() {
                         let out = core.tick(t);
                         send(r, out);
+                    }
+                    if cfg.swarm_land && !swarm_landed {
+                        if let Some((agent, why)) = cores.iter().find_map(|c| c.left_formation()) {
+                            // The formation law would pull the others towards a vehicle on
+                            // the floor: land them all, now, before they follow it down.
+                            tracing::warn!(agent, reason = why.name(), "a vehicle left formation flight: landing the swarm");
+                            swarm_landed = true;
+                            for (r, core) in cores.iter_mut().enumerate() {
+                                let out = core.land_all_because(t, Reason::SwarmLand);
+                                send(r, out);
+                            }
+                        }
                     }
                     if let Some(since) = leaving {
                         if cores.iter().all(|c| c.all_down()) || since.elapsed() > SHUTDOWN_LAND_WAIT {

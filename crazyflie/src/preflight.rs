@@ -370,7 +370,7 @@ pub fn evaluate(l: &PreflightLimits, battery: Battery, v: &Inputs) -> Vec<Check>
     out.push(match (&link_problem, v.latency_ms) {
         (Some(p), _) => check("latency", Fail, "-", p.clone()),
         (None, None) => check("latency", Fail, "-", "no answer to the echo ping"),
-        (None, Some(ms)) if !(ms <= l.latency_max_ms) => check(
+        (None, Some(ms)) if ms.is_nan() || ms > l.latency_max_ms => check(
             "latency",
             Fail,
             format!("{ms:.1} ms"),
@@ -390,7 +390,7 @@ pub fn evaluate(l: &PreflightLimits, battery: Battery, v: &Inputs) -> Vec<Check>
             check("link-quality", Fail, "-", "no link statistics from the radio")
         }
         (None, None) => check("link-quality", Pass, "n/a", ""),
-        (None, Some(q)) if !(q >= l.link_quality_min) => check(
+        (None, Some(q)) if q.is_nan() || q < l.link_quality_min => check(
             "link-quality",
             Fail,
             format!("{:.0}%", q * 100.0),

@@ -116,6 +116,9 @@ pub enum Reason {
     LinkLost,
     /// The vehicle did not reach its take-off height in time.
     TakeOffFailed,
+    /// Another vehicle of the swarm left formation flight (the bridge's `swarm_land`):
+    /// the formation law would pull this one towards a vehicle on the floor.
+    SwarmLand,
 }
 
 impl Reason {
@@ -131,6 +134,7 @@ impl Reason {
             Reason::OperatorLand => "operator-land",
             Reason::LinkLost => "link-lost",
             Reason::TakeOffFailed => "take-off-failed",
+            Reason::SwarmLand => "swarm-land",
         }
     }
 }

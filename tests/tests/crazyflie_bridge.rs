@@ -4,10 +4,10 @@
 //! `skein-sensing` + five unchanged `skein-agent` processes. Two radios (3 + 2 vehicles),
 //! each with its own broadcast port.
 //!
-//! The mission: take-off through the high-level commander, formation flight to
-//! convergence, then agent 4 is killed (the bridge hands its vehicle to the high-level
-//! commander and lands it before the firmware's own watchdog acts), then the operator's
-//! e-stop. Afterwards the fake firmware's recording is checked byte by byte: setpoint
+//! The mission: take-off through the high-level commander (after the bridge's preflight),
+//! formation flight to convergence, then agent 4 is killed (the bridge hands its vehicle to
+//! the high-level commander and lands it before the firmware's own watchdog acts, and its
+//! swarm-level rule lands the other four), then the operator's e-stop. Afterwards the fake firmware's recording is checked byte by byte: setpoint
 //! layout, the frame rotation against the agents' own commands, setpoint rates per radio,
 //! the packed-pose broadcasts against the published mocap, the hand-over and the e-stop.
 
@@ -113,18 +113,31 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
     let converged_ns = unix_ns();
     // Each vehicle's heading while it flies in formation (the rotation check below).
     let yaw_at_convergence = swarm.seen.lock().unwrap().yaw.clone();
+    // The bridge took off only once its own preflight passed; `skein preflight` (read-only)
+    // agrees on the flying swarm. (Not earlier: a process starting on a loaded host delays
+    // the test's view of the commands that the frame-rotation check below lines up.)
+    let (code, out) = swarm.preflight(30.0);
+    assert_eq!(code, 0, "{out}");
 
-    // Agent 4 dies: the bridge holds its vehicle, then lands it; the others fly on.
+    // Agent 4 dies: the bridge holds its vehicle, then lands it; the swarm-level rule
+    // lands the other four at that moment, before the formation law pulls them down
+    // towards a vehicle on the floor.
+    // Hand-overs so far: on a loaded host a late command now and then is handed over and
+    // resumed (the watchdog's 0.25 s); the agent's death must add one.
+    let handovers_before = swarm.seen.lock().unwrap().vehicle(4).unwrap().handovers;
     let killed_ns = swarm.kill_agent(4);
-    swarm.wait(Duration::from_secs(30), "vehicle 4 landed by the bridge", |s| {
-        s.phase(4) == Some(RadioPhase::Landed)
-    });
+    swarm.wait(
+        Duration::from_secs(30),
+        "every vehicle landed by the bridge",
+        |s| all.iter().all(|&a| s.phase(a) == Some(RadioPhase::Landed)),
+    );
     {
         let s = swarm.seen.lock().unwrap();
         assert_eq!(s.vehicle(4).unwrap().reason, "agent-silent");
-        assert_eq!(s.vehicle(4).unwrap().handovers, 1);
+        assert!(s.vehicle(4).unwrap().handovers > handovers_before);
         for a in 0..4 {
-            assert_eq!(s.phase(a), Some(RadioPhase::Flying), "vehicle {a} flies on");
+            let v = s.vehicle(a).unwrap();
+            assert_eq!(v.reason, "swarm-land", "vehicle {a}: {v:?}");
         }
     }
 
@@ -177,22 +190,16 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
             "vehicle {v}: {events:?}"
         );
         assert!(has(v, "estop"), "vehicle {v} got the e-stop");
-        // Until agent 4 dies nobody touches the ground. (After it, the others keep the
-        // formation relative to a vehicle on the floor: that is the formation law, and
-        // they may follow it down; the e-stop ends it.)
-        let crash = events
-            .iter()
-            .any(|&(t, w, x)| w == v && x == "crash" && t < killed_ns);
+        // Nobody touches the ground while flying: vehicle 4 is landed by its envelope, the
+        // others by the swarm-level rule, all by the high-level commander. (Without the
+        // rule the other four followed the grounded apex down and hit the floor.)
+        let crash = events.iter().any(|&(_, w, x)| w == v && x == "crash");
         assert!(!crash, "vehicle {v} touched the ground while flying: {events:?}");
+        let landed = events
+            .iter()
+            .any(|&(t, w, x)| w == v && x == "landed" && t > killed_ns && t < estop_ns);
+        assert!(landed, "vehicle {v} landed: {events:?}");
     }
-    assert!(has(4, "landed"), "vehicle 4 landed");
-    let crash4 = events
-        .iter()
-        .any(|&(t, w, x)| w == 4 && x == "crash" && t < estop_ns);
-    assert!(
-        !crash4,
-        "the bridge's landing of vehicle 4 is no crash: {events:?}"
-    );
 
     // Setpoints: exact layout, one per tick, rotated by the vehicle's heading.
     let mut counts = BTreeMap::new();
@@ -219,7 +226,7 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
         counts.insert(v, in_flight.len());
 
         // The frame rotation: back in the agent's frame with the vehicle's mocap heading,
-        // every setpoint is one of the commands agent v sent just before.
+        // every setpoint (but at most 2 %) is one of the commands agent v sent just before.
         let yaw = yaw_at_convergence[&format!("cf{}", v + 1)];
         let cmds: Vec<(u64, [f64; 3])> = seen
             .cmds
@@ -229,20 +236,30 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
             .collect();
         let (s, c) = (-yaw).sin_cos();
         let mut checked = 0;
+        let mut unmatched = Vec::new();
         for (t, w, _) in sp.iter().filter(|s| s.0 > flying_ns && s.0 < converged_ns) {
             let w = w.map(f64::from);
             let a = [c * w[0] - s * w[1], s * w[0] + c * w[1], w[2]];
+            // A command the test saw at most 0.25 s after the setpoint (the test's own
+            // subscriber lags on a loaded host) and at most 1 s before it.
             let found = cmds
                 .iter()
-                .filter(|(tc, _)| *tc <= *t + 20_000_000 && *tc + 1_000_000_000 > *t)
+                .filter(|(tc, _)| *tc <= *t + 250_000_000 && *tc + 1_000_000_000 > *t)
                 .any(|(_, u)| (0..3).all(|k| (u[k] - a[k]).abs() < 2e-3));
-            assert!(
-                found,
-                "vehicle {v}: setpoint {w:?} (agent frame {a:?}) is no command of agent {v}"
-            );
+            if !found {
+                unmatched.push((w, a));
+            }
             checked += 1;
         }
         assert!(checked > 50, "vehicle {v}: {checked} setpoints checked");
+        // All but a few: on a loaded host the test's own subscriber now and then misses a
+        // command the bridge got (seen: one setpoint in a run). A wrong rotation would
+        // match none.
+        assert!(
+            unmatched.len() * 50 <= checked,
+            "vehicle {v}: {} of {checked} setpoints are no command of agent {v} (world, agent frame): {unmatched:?}",
+            unmatched.len()
+        );
         // Not trivially true: the heading differs from vehicle to vehicle (yaw = random).
     }
     let yaws: Vec<f64> = (1..=5).map(|i| yaw_at_convergence[&format!("cf{i}")]).collect();
@@ -274,7 +291,9 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
             Rec::Mocap { pos, .. } => {
                 frames_seen += 1;
                 recent.push(pos.clone());
-                if recent.len() > 20 {
+                // The last second of frames: a bridge stalled for a few hundred ms on a
+                // loaded host broadcasts a frame well after the next ones were published.
+                if recent.len() > 100 {
                     recent.remove(0);
                 }
             }
@@ -318,21 +337,20 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
         }
     }
     // Each radio: one broadcast round per frame (2 packets for 3 vehicles, 1 for 2), give
-    // or take the frames around its first and last packet.
+    // or take the frames around its first and last packet: never more, and not much less.
+    // Less happens on a loaded 2-core host: some frames never reach the bridge (the mocap
+    // publisher's congestion control is Drop) and some broadcasts never reach the fake's
+    // socket (seen: 5 % of them missing while other builds ran; never one too many).
     let frames = [span[0].1 - span[0].0 + 1, span[1].1 - span[1].0 + 1];
     assert!(frames[0] > 1000, "{frames:?}");
-    assert!(
-        per_radio[0].abs_diff(2 * frames[0]) <= 10,
-        "radio 0: {} packets for {} frames",
-        per_radio[0],
-        frames[0]
-    );
-    assert!(
-        per_radio[1].abs_diff(frames[1]) <= 5,
-        "radio 1: {} packets for {} frames",
-        per_radio[1],
-        frames[1]
-    );
+    for (r, per_frame) in [(0, 2), (1, 1)] {
+        let (got, want) = (per_radio[r], per_frame * frames[r]);
+        assert!(
+            got <= want + 10 && got >= want * 9 / 10,
+            "radio {r}: {got} packets for {} frames",
+            frames[r]
+        );
+    }
 
     // The hand-over of vehicle 4, in order on its link: setpoints, notify-stop + go-to
     // (the high-level commander holds), then notify-stop + land, then motors off.

@@ -122,13 +122,14 @@ fn preflight_passes_on_a_healthy_fake_swarm() {
         let r = row(&out, a);
         assert_eq!(r.matches("PASS").count(), 6, "agent {a}: {r}");
         assert!(r.contains("waiting (no-command)"), "agent {a}: {r}");
-        // The fake's 100 Hz on the mocap clock, counted by `skein preflight` itself.
+        // The fake's 100 Hz on the mocap clock, counted by `skein preflight` itself (a
+        // few frames lost on the way on a loaded host lower it: seen 95.8 Hz).
         let hz: f64 = r
             .split_whitespace()
             .nth(4)
             .and_then(|x| x.parse().ok())
             .unwrap_or_else(|| panic!("{r}"));
-        assert!((hz - 100.0).abs() < 3.0, "agent {a}: {hz} Hz");
+        assert!((hz - 100.0).abs() < 10.0, "agent {a}: {hz} Hz");
         assert!(r.contains("4.10 V"), "agent {a}: {r}");
     }
     no_take_off(&swarm.stop_fake());
@@ -169,7 +170,86 @@ fn preflight_fails_on_a_low_battery_and_a_body_missing_from_mocap() {
         assert_eq!(row(&out, a).matches("PASS").count(), 6, "{out}");
     }
     assert!(row(&out, 2).contains("waiting (preflight-battery)"), "{out}");
+
+    // A source that is not there: the file names a third radio no bridge serves. Its
+    // vehicle fails with the reason, within the timeout; the others still pass.
+    let extra = swarm.dir.join("bridge-extra.toml");
+    let mut text = std::fs::read_to_string(&swarm.bridge_cfg).unwrap();
+    text += "[[radio]]\nbroadcast = 'udp://127.0.0.1:9'\n[[radio.vehicle]]\nagent = 5\nuri = 'udp://127.0.0.1:9'\npose_id = 1\n";
+    std::fs::write(&extra, text).unwrap();
+    let (code, out) = swarm.preflight_with(&extra, 3.0);
+    println!("{out}");
+    assert_eq!(code, 1, "{out}");
+    for check in ["latency", "link-quality", "battery", "supervisor"] {
+        assert!(
+            has_line(
+                &out,
+                &format!("FAIL agent 5 (cf6) {check}: - (no telemetry from the radio bridge's radio 2")
+            ),
+            "{check}: {out}"
+        );
+    }
+    assert!(has_line(&out, "FAIL agent 5 (cf6) tracking: missing"), "{out}");
+    assert_eq!(row(&out, 0).matches("PASS").count(), 6, "{out}");
     no_take_off(&swarm.stop_fake());
+}
+
+fn has_line(out: &str, start: &str) -> bool {
+    out.lines().any(|l| l.starts_with(start))
+}
+
+#[test]
+fn bad_arguments_exit_2_and_an_unreachable_router_is_a_failure() {
+    let dir = scratch("pfargs");
+    let cfg = dir.join("bridge.toml");
+    std::fs::write(
+        &cfg,
+        "[[radio]]\n[[radio.vehicle]]\nagent = 0\nuri = 'udp://127.0.0.1:9'\npose_id = 1\n",
+    )
+    .unwrap();
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(bin("skein"))
+            .arg("preflight")
+            .args(args)
+            .env_remove(skein_bus::ENV_USER)
+            .env_remove(skein_bus::ENV_PASSWORD)
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out.status.code().unwrap_or(-1), text)
+    };
+    let c = cfg.to_str().unwrap();
+    let missing = dir.join("missing.toml");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "rate_hz = 1.0\n").unwrap();
+    for (args, needle) in [
+        (vec!["--config", missing.to_str().unwrap()], "missing.toml"),
+        (vec!["--config", bad.to_str().unwrap()], "rate_hz"),
+        (vec!["--config", c, "--timeout", "0"], "--timeout"),
+        (vec!["--config", c, "--timeout", "NaN"], "--timeout"),
+        (vec!["--config", c, "--swarm", "a/b"], "swarm name"),
+        (vec!["--timeout", "1"], "--config"),
+    ] {
+        let (code, out) = run(&args);
+        assert_eq!(code, 2, "{args:?}: {out}");
+        assert!(out.contains(needle), "{args:?}: {out}");
+        assert!(!out.contains("panicked"), "{out}");
+    }
+    // Nobody listens on the port: a failure with the reason, within the timeout.
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let t0 = std::time::Instant::now();
+    let (code, out) = run(&["--config", c, "--connect", &ep, "--timeout", "2"]);
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("cannot reach the router"), "{out}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(60),
+        "it gave up: {:?}",
+        t0.elapsed()
+    );
 }
 
 #[test]
@@ -207,7 +287,7 @@ fn the_bridge_does_not_take_off_before_preflight_passes() {
             .and_then(|x| x.split_whitespace().next())
             .and_then(|x| x.parse().ok())
             .unwrap_or_else(|| panic!("{line}"));
-        assert!((hz - 50.0).abs() < 3.0, "{line}");
+        assert!((hz - 50.0).abs() < 10.0, "{line}");
         assert_eq!(
             out.matches(&format!("FAIL agent {a} ")).count(),
             1,

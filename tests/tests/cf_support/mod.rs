@@ -254,8 +254,13 @@ impl Swarm {
         let mut free = free_udp_ports(n + layout.radios.len()).into_iter();
         let ports: Vec<u16> = free.by_ref().take(n).collect();
         let broadcast: Vec<u16> = free.collect();
+        // `mocap_timeout_s`: 0.5 s instead of the envelope's 0.2 s, because on a loaded
+        // 2-core host the fake firmware itself (which publishes the mocap) stalls for
+        // 200 ms at times (seen: 211 ms during a take-off); the 0.2 s rule is the
+        // envelope's unit tests'.
         let mut bridge = format!(
-            "rate_hz = {}\n[safety]\nfence_min = [-3.0, -3.0, -0.05]\nfence_max = [3.0, 3.0, 2.5]\n",
+            "rate_hz = {}\n[safety]\nfence_min = [-3.0, -3.0, -0.05]\nfence_max = [3.0, 3.0, 2.5]\n\
+             mocap_timeout_s = 0.5\n",
             layout.rate_hz
         );
         for (r, agents) in layout.radios.iter().enumerate() {
@@ -371,6 +376,11 @@ impl Swarm {
     /// Run `skein preflight` on this swarm with the observer's (read-only) login: its exit
     /// code and what it printed.
     pub fn preflight(&self, timeout_s: f64) -> (i32, String) {
+        self.preflight_with(&self.bridge_cfg, timeout_s)
+    }
+
+    /// [`Swarm::preflight`] with another bridge file.
+    pub fn preflight_with(&self, config: &Path, timeout_s: f64) -> (i32, String) {
         let out = std::process::Command::new(bin("skein"))
             .args(strings(&[
                 "preflight",
@@ -379,7 +389,7 @@ impl Swarm {
                 "--swarm",
                 self.keys.prefix().trim_start_matches("skein/v1/"),
                 "--config",
-                self.bridge_cfg.to_str().unwrap(),
+                config.to_str().unwrap(),
                 "--timeout",
                 &timeout_s.to_string(),
             ]))
