@@ -405,7 +405,7 @@ impl RadioCore {
                 link_quality: v.link_quality,
                 quality_expected: v.quality_expected,
                 supervisor: v.supervisor,
-                stats_age_s: Some(v.stats_t.map_or(f64::INFINITY, |s| t - s)),
+                stats_age_s: v.stats_t.map(|s| t - s),
                 on_ground: v.phase == RadioPhase::Waiting,
             },
         )
