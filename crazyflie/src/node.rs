@@ -80,6 +80,16 @@ enum Event {
     },
 }
 
+/// What woke the bridge's loop.
+enum Wake {
+    Event(Event),
+    Tick,
+    Telemetry,
+    Shutdown,
+    /// An event, already taken.
+    Idle,
+}
+
 #[derive(Default)]
 struct Drops {
     malformed: u64,
@@ -244,90 +254,137 @@ impl BridgeNode {
         };
 
         loop {
-            tokio::select! {
-                ev = rx.recv() => {
-                    let Some(ev) = ev else { break };
-                    match ev {
-                        Event::Cmd(key_agent, bytes, at) => match decode::<CmdVel>(&bytes) {
-                            Err(e) => {
-                                if e.kind() == "invalid" { drops.invalid += 1 } else { drops.malformed += 1 }
-                                drops.note("command", &e);
-                            }
-                            Ok(c) if c.agent != key_agent => {
-                                drops.invalid += 1;
-                                drops.note("command", &format!("body names agent {} on agent {key_agent}'s key", c.agent));
-                            }
-                            Ok(c) => match cores.iter_mut().find(|core| core.serves(c.agent)) {
-                                Some(core) => {
-                                    if let Err(e) = core.on_command(&c, t_of(at)) {
-                                        drops.invalid += 1;
-                                        drops.note("command", &e);
-                                    }
-                                }
-                                None => {
-                                    drops.unknown_agent += 1;
-                                    drops.note("command", &format!("agent {} is not served here", c.agent));
-                                }
-                            },
-                        },
-                        Event::Mocap(bytes, at) => match decode::<MocapFrame>(&bytes) {
-                            Err(e) => {
-                                if e.kind() == "invalid" { drops.invalid += 1 } else { drops.malformed += 1 }
-                                drops.note("mocap frame", &e);
-                            }
-                            Ok(f) => {
-                                for (r, core) in cores.iter_mut().enumerate() {
-                                    for p in core.on_mocap(&f, t_of(at)) {
-                                        let _ = bcast_tx[r].send(p);
-                                    }
-                                }
-                            }
-                        },
-                        Event::Operator(bytes) => match decode::<OperatorCmd>(&bytes) {
-                            Err(e) => {
-                                drops.malformed += 1;
-                                drops.note("operator message", &e);
-                            }
-                            // Maneuvers are the sensing side's: they reach the vehicles
-                            // as the agents' commands.
-                            Ok(OperatorCmd {
-                                action: OperatorAction::Maneuver(_),
-                                ..
-                            }) => {}
-                            Ok(op) => {
-                                let t = t_of(Instant::now());
-                                tracing::warn!(action = ?op.action, "operator");
-                                for (r, core) in cores.iter_mut().enumerate() {
-                                    match op.action {
-                                        OperatorAction::Land => send(r, core.land_all(t)),
-                                        OperatorAction::EmergencyStop => {
-                                            let (out, bc) = core.estop_all(t);
-                                            // The broadcast first: it reaches every vehicle on
-                                            // the channel, even one whose link is down.
-                                            let _ = bcast_tx[r].send(bc);
-                                            send(r, out);
-                                        }
-                                        OperatorAction::Maneuver(_) => {}
-                                    }
-                                }
-                            }
-                        },
-                        Event::Battery { radio, agent, vbat, at } => cores[radio].on_battery(agent, vbat, t_of(at)),
-                        Event::Link { radio, agent, up, at } => {
-                            if up {
-                                let out = cores[radio].link_up(agent, t_of(at));
-                                send(radio, out);
+            let wake = tokio::select! {
+                ev = rx.recv() => match ev {
+                    Some(ev) => Wake::Event(ev),
+                    None => break,
+                },
+                _ = ticker.tick() => Wake::Tick,
+                _ = telemetry.tick() => Wake::Telemetry,
+                _ = &mut shutdown, if leaving.is_none() => Wake::Shutdown,
+            };
+            // A tick acts on everything that has arrived: after this loop was held up (a
+            // loaded host), the queued mocap frames and commands go in first, with their
+            // arrival times, so a hold-up of this loop alone is not taken for a lost body
+            // or a silent agent (the select would otherwise pick the tick first half the
+            // time).
+            let mut events = Vec::new();
+            let wake = match wake {
+                Wake::Event(ev) => {
+                    events.push(ev);
+                    Wake::Idle
+                }
+                w => w,
+            };
+            if matches!(wake, Wake::Tick) {
+                while let Ok(ev) = rx.try_recv() {
+                    events.push(ev);
+                }
+            }
+            for ev in events {
+                match ev {
+                    Event::Cmd(key_agent, bytes, at) => match decode::<CmdVel>(&bytes) {
+                        Err(e) => {
+                            if e.kind() == "invalid" {
+                                drops.invalid += 1
                             } else {
-                                cores[radio].link_down(agent, t_of(at));
+                                drops.malformed += 1
+                            }
+                            drops.note("command", &e);
+                        }
+                        Ok(c) if c.agent != key_agent => {
+                            drops.invalid += 1;
+                            drops.note(
+                                "command",
+                                &format!("body names agent {} on agent {key_agent}'s key", c.agent),
+                            );
+                        }
+                        Ok(c) => match cores.iter_mut().find(|core| core.serves(c.agent)) {
+                            Some(core) => {
+                                if let Err(e) = core.on_command(&c, t_of(at)) {
+                                    drops.invalid += 1;
+                                    drops.note("command", &e);
+                                }
+                            }
+                            None => {
+                                drops.unknown_agent += 1;
+                                drops.note("command", &format!("agent {} is not served here", c.agent));
+                            }
+                        },
+                    },
+                    Event::Mocap(bytes, at) => match decode::<MocapFrame>(&bytes) {
+                        Err(e) => {
+                            if e.kind() == "invalid" {
+                                drops.invalid += 1
+                            } else {
+                                drops.malformed += 1
+                            }
+                            drops.note("mocap frame", &e);
+                        }
+                        Ok(f) => {
+                            for (r, core) in cores.iter_mut().enumerate() {
+                                for p in core.on_mocap(&f, t_of(at)) {
+                                    let _ = bcast_tx[r].send(p);
+                                }
                             }
                         }
-                        Event::Stats { radio, agent, stats: s, at } => {
-                            cores[radio].on_link_stats(agent, s.latency_ms, s.quality, s.supervisor, t_of(at));
-                            stats.insert((radio, agent), s);
+                    },
+                    Event::Operator(bytes) => match decode::<OperatorCmd>(&bytes) {
+                        Err(e) => {
+                            drops.malformed += 1;
+                            drops.note("operator message", &e);
+                        }
+                        // Maneuvers are the sensing side's: they reach the vehicles
+                        // as the agents' commands.
+                        Ok(OperatorCmd {
+                            action: OperatorAction::Maneuver(_),
+                            ..
+                        }) => {}
+                        Ok(op) => {
+                            let t = t_of(Instant::now());
+                            tracing::warn!(action = ?op.action, "operator");
+                            for (r, core) in cores.iter_mut().enumerate() {
+                                match op.action {
+                                    OperatorAction::Land => send(r, core.land_all(t)),
+                                    OperatorAction::EmergencyStop => {
+                                        let (out, bc) = core.estop_all(t);
+                                        // The broadcast first: it reaches every vehicle on
+                                        // the channel, even one whose link is down.
+                                        let _ = bcast_tx[r].send(bc);
+                                        send(r, out);
+                                    }
+                                    OperatorAction::Maneuver(_) => {}
+                                }
+                            }
+                        }
+                    },
+                    Event::Battery {
+                        radio,
+                        agent,
+                        vbat,
+                        at,
+                    } => cores[radio].on_battery(agent, vbat, t_of(at)),
+                    Event::Link { radio, agent, up, at } => {
+                        if up {
+                            let out = cores[radio].link_up(agent, t_of(at));
+                            send(radio, out);
+                        } else {
+                            cores[radio].link_down(agent, t_of(at));
                         }
                     }
+                    Event::Stats {
+                        radio,
+                        agent,
+                        stats: s,
+                        at,
+                    } => {
+                        cores[radio].on_link_stats(agent, s.latency_ms, s.quality, s.supervisor, t_of(at));
+                        stats.insert((radio, agent), s);
+                    }
                 }
-                _ = ticker.tick() => {
+            }
+            match wake {
+                Wake::Tick => {
                     let t = t_of(Instant::now());
                     for (r, core) in cores.iter_mut().enumerate() {
                         let out = core.tick(t);
@@ -337,7 +394,11 @@ impl BridgeNode {
                         if let Some((agent, why)) = cores.iter().find_map(|c| c.left_formation()) {
                             // The formation law would pull the others towards a vehicle on
                             // the floor: land them all, now, before they follow it down.
-                            tracing::warn!(agent, reason = why.name(), "a vehicle left formation flight: landing the swarm");
+                            tracing::warn!(
+                                agent,
+                                reason = why.name(),
+                                "a vehicle left formation flight: landing the swarm"
+                            );
                             swarm_landed = true;
                             for (r, core) in cores.iter_mut().enumerate() {
                                 let out = core.land_all_because(t, Reason::SwarmLand);
@@ -351,7 +412,7 @@ impl BridgeNode {
                         }
                     }
                 }
-                _ = telemetry.tick() => {
+                Wake::Telemetry => {
                     let t = t_of(Instant::now());
                     for (r, core) in cores.iter().enumerate() {
                         let mut vehicles = core.report(t);
@@ -375,7 +436,7 @@ impl BridgeNode {
                         let _ = telemetry_pubs[r].put(encode(&msg)).await;
                     }
                 }
-                _ = &mut shutdown, if leaving.is_none() => {
+                Wake::Shutdown => {
                     tracing::info!("shutting down: landing every airborne vehicle first");
                     leaving = Some(Instant::now());
                     let t = t_of(Instant::now());
@@ -384,6 +445,7 @@ impl BridgeNode {
                         send(r, out);
                     }
                 }
+                Wake::Event(_) | Wake::Idle => {}
             }
         }
         // Let the vehicle tasks send what is queued (the last MotorsOff) before the runtime

@@ -12,7 +12,7 @@
 //! | `latency` | echo round trip below `latency_warn_ms` | below `latency_max_ms` | above, no answer, link down |
 //! | `link-quality` | ACK rate above `link_quality_warn` (radio links only; n/a on UDP) | above `link_quality_min` | below, or a radio link without statistics |
 //! | `battery` | `pm.vbat` at least `battery_margin_v` above the warning (3.8 V) | within the margin | below the warning (the bridge's take-off minimum; critical is 3.7 V), out of range, none |
-//! | `supervisor` | can fly; not tumbled, locked or crashed; not flying while on the ground | – | otherwise, or no reading |
+//! | `supervisor` | can fly; not tumbled, locked or crashed | flying while the bridge waits to take off | otherwise, or no reading |
 //!
 //! The mocap rate is counted on the mocap system's own clock (`timestamp_us`) over the
 //! frames that *arrived* in the last `window_s`: frames lost on the way lower it, a burst
@@ -451,12 +451,19 @@ pub fn evaluate(l: &PreflightLimits, battery: Battery, v: &Inputs) -> Vec<Check>
                 "tumbled"
             } else if bits & SUP_CAN_FLY == 0 {
                 "not ready to fly (not armed?)"
-            } else if v.on_ground && bits & SUP_IS_FLYING != 0 {
-                "flying before take-off"
             } else {
                 ""
             };
-            check("supervisor", if why.is_empty() { Pass } else { Fail }, value, why)
+            if !why.is_empty() {
+                check("supervisor", Fail, value, why)
+            } else if v.on_ground && bits & SUP_IS_FLYING != 0 {
+                // Already in the air while the bridge has it waiting (a bridge restarted
+                // in flight, or a test that starts its vehicles hovering): the take-off
+                // command will find it flying.
+                check("supervisor", Warn, value, "flying before the bridge's take-off")
+            } else {
+                check("supervisor", Pass, value, "")
+            }
         }
     });
     out
@@ -749,7 +756,7 @@ mod tests {
         };
         assert_eq!(at(Some(SUP_CAN_FLY), true).0, Verdict::Pass);
         assert_eq!(at(Some(SUP_CAN_FLY | SUP_IS_FLYING), false).0, Verdict::Pass);
-        assert_eq!(at(Some(SUP_CAN_FLY | SUP_IS_FLYING), true).0, Verdict::Fail);
+        assert_eq!(at(Some(SUP_CAN_FLY | SUP_IS_FLYING), true).0, Verdict::Warn);
         assert_eq!(at(Some(0), true).0, Verdict::Fail);
         assert!(at(Some(SUP_IS_LOCKED), true).1.contains("locked"));
         assert!(at(Some(SUP_CAN_FLY | SUP_IS_CRASHED), true).1.contains("crashed"));

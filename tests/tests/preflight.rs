@@ -122,14 +122,14 @@ fn preflight_passes_on_a_healthy_fake_swarm() {
         let r = row(&out, a);
         assert_eq!(r.matches("PASS").count(), 6, "agent {a}: {r}");
         assert!(r.contains("waiting (no-command)"), "agent {a}: {r}");
-        // The fake's 100 Hz on the mocap clock, counted by `skein preflight` itself (a
-        // few frames lost on the way on a loaded host lower it: seen 95.8 Hz).
+        // The fake's 100 Hz on the mocap clock, counted by `skein preflight` itself (frames
+        // lost on the way on a loaded host lower it: seen 95.8 Hz; a PASS is 80-120).
         let hz: f64 = r
             .split_whitespace()
             .nth(4)
             .and_then(|x| x.parse().ok())
             .unwrap_or_else(|| panic!("{r}"));
-        assert!((hz - 100.0).abs() < 10.0, "agent {a}: {hz} Hz");
+        assert!((80.0..=100.5).contains(&hz), "agent {a}: {hz} Hz");
         assert!(r.contains("4.10 V"), "agent {a}: {r}");
     }
     no_take_off(&swarm.stop_fake());
@@ -154,8 +154,12 @@ fn preflight_fails_on_a_low_battery_and_a_body_missing_from_mocap() {
                 && [0, 1, 4].iter().all(|&a| reason(a) == "no-command")
         },
     );
-    let (code, out) = swarm.preflight(5.0);
-    println!("{out}");
+    let mut want = strings(&[
+        "FAIL agent 2 (cf3) battery: 3.75 V (below the 3.8 V warning level",
+        "FAIL agent 3 (cf4) mocap-rate: 0.0 Hz",
+        "FAIL agent 3 (cf4) tracking: missing",
+    ]);
+    let (code, out) = preflight_until(&swarm, &swarm.bridge_cfg, 5.0, &want);
     assert_eq!(code, 1, "{out}");
     assert!(out.contains("preflight: FAIL"), "{out}");
     let has = |s: &str| out.lines().any(|l| l.starts_with(s));
@@ -177,8 +181,17 @@ fn preflight_fails_on_a_low_battery_and_a_body_missing_from_mocap() {
     let mut text = std::fs::read_to_string(&swarm.bridge_cfg).unwrap();
     text += "[[radio]]\nbroadcast = 'udp://127.0.0.1:9'\n[[radio.vehicle]]\nagent = 5\nuri = 'udp://127.0.0.1:9'\npose_id = 1\n";
     std::fs::write(&extra, text).unwrap();
-    let (code, out) = swarm.preflight_with(&extra, 3.0);
-    println!("{out}");
+    for check in [
+        "mocap-rate",
+        "tracking",
+        "latency",
+        "link-quality",
+        "battery",
+        "supervisor",
+    ] {
+        want.push(format!("FAIL agent 5 (cf6) {check}: "));
+    }
+    let (code, out) = preflight_until(&swarm, &extra, 3.0, &want);
     assert_eq!(code, 1, "{out}");
     for check in ["latency", "link-quality", "battery", "supervisor"] {
         assert!(
@@ -196,6 +209,32 @@ fn preflight_fails_on_a_low_battery_and_a_body_missing_from_mocap() {
 
 fn has_line(out: &str, start: &str) -> bool {
     out.lines().any(|l| l.starts_with(start))
+}
+
+/// Run `skein preflight` until its FAIL lines are exactly those starting with `want`, for at
+/// most a minute; the last run's exit code and output. (A loaded host now and then drops
+/// enough mocap frames on the way to fail a healthy vehicle's rate for a moment: seen
+/// 62 Hz delivered while other builds ran. Preflight is right to fail then; the test waits
+/// for the condition it checks.)
+fn preflight_until(
+    swarm: &Swarm,
+    config: &std::path::Path,
+    timeout_s: f64,
+    want: &[String],
+) -> (i32, String) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let (code, out) = swarm.preflight_with(config, timeout_s);
+        let fails: Vec<&str> = out.lines().filter(|l| l.starts_with("FAIL ")).collect();
+        let exact = fails.len() == want.len()
+            && want
+                .iter()
+                .all(|w| fails.iter().any(|f| f.starts_with(w.as_str())));
+        if exact || std::time::Instant::now() >= deadline {
+            println!("{out}");
+            return (code, out);
+        }
+    }
 }
 
 #[test]
@@ -272,8 +311,10 @@ fn the_bridge_does_not_take_off_before_preflight_passes() {
             })
         },
     );
-    let (code, out) = swarm.preflight(5.0);
-    println!("{out}");
+    let want: Vec<String> = (0..5)
+        .map(|a| format!("FAIL agent {a} (cf{}) mocap-rate: ", a + 1))
+        .collect();
+    let (code, out) = preflight_until(&swarm, &swarm.bridge_cfg, 5.0, &want);
     assert_eq!(code, 1, "{out}");
     for a in 0..5 {
         let line = out
@@ -287,7 +328,7 @@ fn the_bridge_does_not_take_off_before_preflight_passes() {
             .and_then(|x| x.split_whitespace().next())
             .and_then(|x| x.parse().ok())
             .unwrap_or_else(|| panic!("{line}"));
-        assert!((hz - 50.0).abs() < 10.0, "{line}");
+        assert!(hz > 25.0 && hz <= 50.5, "{line}");
         assert_eq!(
             out.matches(&format!("FAIL agent {a} ")).count(),
             1,
