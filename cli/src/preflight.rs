@@ -330,6 +330,16 @@ fn print_table(
             );
         }
     }
+    if heard.frames == 0 {
+        println!(
+            "note: no mocap frame heard at all on mocap/frame: is the mocap bridge running, and is this a login that may read it (observer)?"
+        );
+    }
+    if heard.telemetry.is_empty() {
+        println!(
+            "note: no radio telemetry heard at all: is skein-crazyflie running on this swarm, and is this a login that may read it (observer)?"
+        );
+    }
     let gate = if required {
         ""
     } else {
