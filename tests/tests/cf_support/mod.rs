@@ -71,6 +71,8 @@ pub struct Seen {
     pub frame_numbers: Vec<u64>,
     /// Bodies seen occluded at least once.
     pub occluded: std::collections::BTreeSet<String>,
+    /// Every (agent, phase) any telemetry message showed.
+    pub phases: Vec<(u32, RadioPhase)>,
 }
 
 impl Seen {
@@ -171,10 +173,17 @@ pub struct Layout {
     pub fake_args: Vec<String>,
     /// The bridge's setpoint rate.
     pub rate_hz: f64,
+    /// Start `skein-sensing` and one `skein-agent` per vehicle (false: the bridge waits
+    /// for commands forever; enough for preflight).
+    pub agents: bool,
 }
 
 pub struct Swarm {
     pub dir: PathBuf,
+    /// The router's endpoint, the logins, the bridge's file.
+    pub ep: String,
+    pub secrets: Secrets,
+    pub bridge_cfg: PathBuf,
     pub keys: Keys,
     pub ports: Vec<u16>,
     pub broadcast: Vec<u16>,
@@ -185,9 +194,7 @@ pub struct Swarm {
     pub fake: Option<std::process::Child>,
     pub agents: Vec<Option<KillOnDrop>>,
     _others: Vec<KillOnDrop>,
-    endpoint: String,
     swarm: String,
-    secrets: Secrets,
 }
 
 impl Drop for Swarm {
@@ -238,7 +245,13 @@ impl Swarm {
             .declare_subscriber(format!("{}/radio/*/telemetry", keys.prefix()))
             .callback(move |m| {
                 if let Ok(t) = decode::<RadioTelemetry>(&m.payload().to_bytes()) {
-                    s.lock().unwrap().telemetry.insert(t.radio, t);
+                    let mut s = s.lock().unwrap();
+                    for v in &t.vehicles {
+                        if !s.phases.contains(&(v.agent, v.phase)) {
+                            s.phases.push((v.agent, v.phase));
+                        }
+                    }
+                    s.telemetry.insert(t.radio, t);
                 }
             })
             .background()
@@ -281,8 +294,13 @@ impl Swarm {
         let mut free = free_udp_ports(n + layout.radios.len()).into_iter();
         let ports: Vec<u16> = free.by_ref().take(n).collect();
         let broadcast: Vec<u16> = free.collect();
+        // `mocap_timeout_s`: 0.5 s instead of the envelope's 0.2 s, because on a loaded
+        // 2-core host the fake firmware itself (which publishes the mocap) stalls for
+        // 200 ms at times (seen: 211 ms during a take-off); the 0.2 s rule is the
+        // envelope's unit tests'.
         let mut bridge = format!(
-            "rate_hz = {}\n[safety]\nfence_min = [-3.0, -3.0, -0.05]\nfence_max = [3.0, 3.0, 2.5]\n",
+            "rate_hz = {}\n[safety]\nfence_min = [-3.0, -3.0, -0.05]\nfence_max = [3.0, 3.0, 2.5]\n\
+             mocap_timeout_s = 0.5\n",
             layout.rate_hz
         );
         for (r, agents) in layout.radios.iter().enumerate() {
@@ -320,21 +338,23 @@ impl Swarm {
             .stderr(log)
             .spawn()
             .unwrap();
-        let (mut args, env) = conn(Role::Sensing);
-        args.extend(strings(&[
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--clock",
-            "realtime",
-        ]));
-        others.push(spawn_logged(
-            &bin("skein-sensing"),
-            &args,
-            &env,
-            &dir.join("sensing.log"),
-        ));
         let mut agents = Vec::new();
-        for i in 0..n as u32 {
+        if layout.agents {
+            let (mut args, env) = conn(Role::Sensing);
+            args.extend(strings(&[
+                "--scenario",
+                scenario.to_str().unwrap(),
+                "--clock",
+                "realtime",
+            ]));
+            others.push(spawn_logged(
+                &bin("skein-sensing"),
+                &args,
+                &env,
+                &dir.join("sensing.log"),
+            ));
+        }
+        for i in (0..n as u32).filter(|_| layout.agents) {
             let (mut args, env) = conn(Role::Agent(i));
             args.extend(strings(&[
                 "--id",
@@ -359,6 +379,9 @@ impl Swarm {
         ));
         Swarm {
             dir,
+            ep,
+            secrets,
+            bridge_cfg,
             keys,
             ports,
             broadcast,
@@ -369,16 +392,14 @@ impl Swarm {
             fake: Some(fake),
             agents,
             _others: others,
-            endpoint: ep,
             swarm: name.to_owned(),
-            secrets,
         }
     }
 
     /// Start one more process on the swarm's router with `role`'s login (e.g. the NatNet
     /// bridge with the `mocap` login); it lives as long as the swarm.
     pub fn spawn_with_login(&mut self, role: Role, program: &str, args: &[&str], log: &str) {
-        let mut a = strings(&["--connect", &self.endpoint, "--swarm", &self.swarm]);
+        let mut a = strings(&["--connect", &self.ep, "--swarm", &self.swarm]);
         a.extend(strings(args));
         let env = login_env(self.secrets.credentials(role));
         let child = spawn_logged(&bin(program), &a, &env, &self.dir.join(log));
@@ -401,6 +422,38 @@ impl Swarm {
                 self.dir.display()
             );
         }
+    }
+
+    /// Run `skein preflight` on this swarm with the observer's (read-only) login: its exit
+    /// code and what it printed.
+    pub fn preflight(&self, timeout_s: f64) -> (i32, String) {
+        self.preflight_with(&self.bridge_cfg, timeout_s)
+    }
+
+    /// [`Swarm::preflight`] with another bridge file.
+    pub fn preflight_with(&self, config: &Path, timeout_s: f64) -> (i32, String) {
+        let out = std::process::Command::new(bin("skein"))
+            .args(strings(&[
+                "preflight",
+                "--connect",
+                &self.ep,
+                "--swarm",
+                self.keys.prefix().trim_start_matches("skein/v1/"),
+                "--config",
+                config.to_str().unwrap(),
+                "--timeout",
+                &timeout_s.to_string(),
+            ]))
+            .envs(login_env(self.secrets.credentials(Role::Observer)))
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out.status.code().unwrap_or(-1), text)
     }
 
     pub fn operator(&self, action: OperatorAction) {
