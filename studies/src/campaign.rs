@@ -316,6 +316,14 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
         ),
     )?;
     let side = 2.0 * (dr.n as f64).sqrt();
+    // The swarm holds its centroid, so a formation taller than the random points' 1.5 m
+    // (a shell, a tall lattice) starts that much higher, or its lowest points would be
+    // under the floor. Random formations are never taller: their starts do not move.
+    let (zmin, zmax) = dr
+        .points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[2]), b.max(p[2])));
+    let lift = (zmax - zmin - 1.5).max(0.0);
     let scenario = format!(
         "# campaign mission {k}: {n} agents, {e} edges, {shape} formation, {graph} graph\n\
          formation = \"formation.toml\"\nduration_s = {dur}\nseed = {seed}\n\n\
@@ -335,9 +343,9 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
         noise = dr.noise,
         land = a.land,
         // On the ground: every vehicle takes off straight up to 1.5 m first.
-        zlo = if a.ground_starts { 0.0 } else { 0.5 },
-        zhi = if a.ground_starts { 0.0 } else { 3.0 },
-        takeoff = if a.ground_starts { 1.5 } else { 0.0 },
+        zlo = if a.ground_starts { 0.0 } else { 0.5 + lift },
+        zhi = if a.ground_starts { 0.0 } else { 3.0 + lift },
+        takeoff = if a.ground_starts { 1.5 + lift } else { 0.0 },
         avoid = match (a.avoidance.as_str(), &a.escape) {
             ("off", _) => "enabled = false".to_owned(),
             (m, Some(e)) => format!("mode = \"{m}\"\nescape = \"{e}\""),
