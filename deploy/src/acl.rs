@@ -15,6 +15,7 @@
 //! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**`, token `P/alive/observer` | everything |
 //! | `radio` (`skein-crazyflie`, the radio bridge) | `P/radio/**` (telemetry) | `P/agent/*/cmd_vel`, `P/mocap/**`, `P/operator` | – | commands, mocap, operator |
 //! | `mocap` (`skein-natnet`, the mocap bridge) | `P/mocap/**` (frames, status) | nothing | – | nothing |
+//! | `ros` (`skein-ros`, the ROS 2 mirror) | `P/operator` (land, e-stop, live maneuvers from ROS) | `P/world/**`, `P/agent/*/cmd_vel`, `P/agent/*/status` | – | world, commands, status |
 //!
 //! Everyone may *receive* subscriber declarations under `P/**`: that is how a publisher
 //! learns that someone listens (matching), and it reveals key names only, never data.
@@ -51,17 +52,21 @@ pub enum Role {
     /// A real mocap bridge (`skein-natnet`), in the fake Vicon's place: it publishes mocap
     /// frames and its own status, and hears nothing.
     Mocap,
+    /// The ROS 2 mirror (`skein-ros`): it hears the world, the agents' commands and their
+    /// status, and says nothing but operator commands (land, e-stop, live maneuvers).
+    Ros,
 }
 
 impl Role {
     /// Infrastructure roles, each one user.
-    pub const INFRA: [Role; 6] = [
+    pub const INFRA: [Role; 7] = [
         Role::World,
         Role::Sensing,
         Role::Operator,
         Role::Observer,
         Role::Radio,
         Role::Mocap,
+        Role::Ros,
     ];
 
     pub fn user(&self) -> String {
@@ -73,6 +78,7 @@ impl Role {
             Role::Observer => "observer".into(),
             Role::Radio => "radio".into(),
             Role::Mocap => "mocap".into(),
+            Role::Ros => "ros".into(),
         }
     }
 }
@@ -480,6 +486,15 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
         Role::Mocap,
         vec![rule("mocap-publish", "ingress", &["put"], vec![keys.mocap_all()])],
     );
+    let ros_hears = vec![k("world/**"), keys.cmd_vel_all(), keys.status_all()];
+    grant(
+        Role::Ros,
+        vec![
+            rule("ros-publish", "ingress", &["put"], vec![keys.operator()]),
+            rule("ros-subscribe", "ingress", &["declare_subscriber"], ros_hears.clone()),
+            rule("ros-receive", "egress", &["put"], ros_hears),
+        ],
+    );
     // Matching: a publisher learns that a subscriber exists.
     rules.push(rule(
         "everyone-matching",
@@ -614,6 +629,35 @@ mod tests {
             .expect("a policy for the mocap login");
         assert_eq!(policy["rules"], json!(["mocap-publish"]));
         assert!(Secrets::generate(1).dictionary().contains("mocap:"));
+    }
+
+    #[test]
+    fn the_ros_mirror_hears_world_commands_and_status_and_says_only_operator_commands() {
+        let keys = Keys::new("t").unwrap();
+        let acl = access_control(&keys, 2, false);
+        let rules = acl["rules"].as_array().unwrap();
+        let of = |id: &str| {
+            rules
+                .iter()
+                .find(|r| r["id"] == id)
+                .unwrap_or_else(|| panic!("rule {id}"))
+                .clone()
+        };
+        assert_eq!(of("ros-publish")["key_exprs"], json!(["skein/v1/t/operator"]));
+        assert_eq!(of("ros-publish")["messages"], json!(["put"]));
+        let hears = json!([
+            "skein/v1/t/world/**",
+            "skein/v1/t/agent/*/cmd_vel",
+            "skein/v1/t/agent/*/status"
+        ]);
+        assert_eq!(of("ros-subscribe")["key_exprs"], hears);
+        assert_eq!(of("ros-receive")["key_exprs"], hears);
+        let ros_rules = rules
+            .iter()
+            .filter(|r| r["id"].as_str().is_some_and(|id| id.starts_with("ros-")))
+            .count();
+        assert_eq!(ros_rules, 3, "no sensing, no liveliness, no other key");
+        assert!(Secrets::generate(1).dictionary().contains("ros:"));
     }
 
     #[test]
