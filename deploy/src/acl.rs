@@ -491,7 +491,12 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
         Role::Ros,
         vec![
             rule("ros-publish", "ingress", &["put"], vec![keys.operator()]),
-            rule("ros-subscribe", "ingress", &["declare_subscriber"], ros_hears.clone()),
+            rule(
+                "ros-subscribe",
+                "ingress",
+                &["declare_subscriber"],
+                ros_hears.clone(),
+            ),
             rule("ros-receive", "egress", &["put"], ros_hears),
         ],
     );

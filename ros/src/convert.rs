@@ -5,8 +5,7 @@
 use hiroz_msgs::builtin_interfaces::Time;
 use hiroz_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use hiroz_msgs::geometry_msgs::{
-    Point, Pose, PoseStamped, Quaternion, Transform, TransformStamped, Twist, TwistStamped,
-    Vector3,
+    Point, Pose, PoseStamped, Quaternion, Transform, TransformStamped, Twist, TwistStamped, Vector3,
 };
 use hiroz_msgs::std_msgs::{ColorRGBA, Header};
 use hiroz_msgs::tf2_msgs::TFMessage;

@@ -259,7 +259,10 @@ mod tests {
         }
         assert!(matches!(
             action_of(MOVE, &be, &r),
-            Ok(OperatorAction::Maneuver(LiveManeuver::Translate { by: [1.0, 0.0, 0.0], .. }))
+            Ok(OperatorAction::Maneuver(LiveManeuver::Translate {
+                by: [1.0, 0.0, 0.0],
+                ..
+            }))
         ));
     }
 

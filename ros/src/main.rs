@@ -54,7 +54,12 @@ struct Args {
     #[arg(long)]
     run: Option<PathBuf>,
     /// The Skein router's endpoint(s).
-    #[arg(long, env = "SKEIN_CONNECT", value_delimiter = ',', default_value = "tcp/127.0.0.1:7447")]
+    #[arg(
+        long,
+        env = "SKEIN_CONNECT",
+        value_delimiter = ',',
+        default_value = "tcp/127.0.0.1:7447"
+    )]
     connect: Vec<String>,
     /// Swarm name: Skein's keys live under skein/v1/<swarm>/.
     #[arg(long, env = "SKEIN_SWARM", default_value = "default")]
@@ -64,7 +69,12 @@ struct Args {
     #[arg(long, env = "SKEIN_ZENOH_CONFIG")]
     zenoh_config: Option<PathBuf>,
     /// The ROS side's router (`rmw_zenohd`, or the zenoh-bridge-ros2dds endpoint).
-    #[arg(long, env = "SKEIN_ROS_CONNECT", value_delimiter = ',', default_value = "tcp/127.0.0.1:7447")]
+    #[arg(
+        long,
+        env = "SKEIN_ROS_CONNECT",
+        value_delimiter = ',',
+        default_value = "tcp/127.0.0.1:7447"
+    )]
     ros_connect: Vec<String>,
     /// ROS domain id (rmw_zenoh: the first chunk of every key).
     #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
@@ -149,7 +159,7 @@ impl OutCounters {
 
 /// The ROS side.
 enum Out {
-    Rmw(hiroz::node::ZNode),
+    Rmw(Box<hiroz::node::ZNode>),
     Plain(zenoh::Session),
 }
 
@@ -230,11 +240,9 @@ impl Mirror {
                         self.c.beyond_max_vehicles.fetch_add(1, Ordering::Relaxed);
                         continue;
                     }
-                    let r = self.poses.publish(
-                        &self.out,
-                        &convert::pose_topic(v.id),
-                        &convert::pose_of(v, at),
-                    );
+                    let r =
+                        self.poses
+                            .publish(&self.out, &convert::pose_topic(v.id), &convert::pose_of(v, at));
                     self.done(r);
                 }
                 let r = self
@@ -309,7 +317,11 @@ fn skein_config(a: &Args) -> anyhow::Result<zenoh::Config> {
     ) {
         (Ok(u), Ok(p)) => {
             set(&mut cfg, "transport/auth/usrpwd/user", serde_json::to_string(&u)?)?;
-            set(&mut cfg, "transport/auth/usrpwd/password", serde_json::to_string(&p)?)?;
+            set(
+                &mut cfg,
+                "transport/auth/usrpwd/password",
+                serde_json::to_string(&p)?,
+            )?;
         }
         (Err(_), Err(_)) => {}
         _ => bail!("set both SKEIN_ZENOH_USER and SKEIN_ZENOH_PASSWORD, or neither"),
@@ -382,7 +394,12 @@ impl Inbound {
 
 /// Subscribe to one operator topic with its type on rmw_zenoh, and count as a wrong type
 /// anything put on the same topic with another type name or hash.
-fn rmw_inbound<T>(node: &hiroz::node::ZNode, domain: usize, topic: &'static str, inb: &Arc<Inbound>) -> anyhow::Result<Vec<Held>>
+fn rmw_inbound<T>(
+    node: &hiroz::node::ZNode,
+    domain: usize,
+    topic: &'static str,
+    inb: &Arc<Inbound>,
+) -> anyhow::Result<Vec<Held>>
 where
     T: ZMessage + WithTypeInfo + Send + Sync + 'static,
 {
@@ -523,7 +540,7 @@ fn run(a: Args) -> anyhow::Result<()> {
                 .without_parameters()
                 .build()
                 .map_err(|e| anyhow!("ROS node: {e}"))?;
-            Out::Rmw(node)
+            Out::Rmw(Box::new(node))
         }
         Mode::BridgeRos2dds => Out::Plain(
             zenoh::open(plain_config(&a)?)
@@ -630,7 +647,9 @@ fn run(a: Args) -> anyhow::Result<()> {
     })?;
     stop.store(true, Ordering::Relaxed);
     drop(subs);
-    let m = worker.join().map_err(|_| anyhow!("the mirror's worker panicked"))?;
+    let m = worker
+        .join()
+        .map_err(|_| anyhow!("the mirror's worker panicked"))?;
     drop(_held);
     let _ = sender.join();
     status_line(&oc, &ic, a.mode);
@@ -639,10 +658,20 @@ fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn work(m: &mut Mirror, rx: &Receiver<Heard>, stop: &AtomicBool, period: Duration, mode: Mode, ic: &InCounters) {
+fn work(
+    m: &mut Mirror,
+    rx: &Receiver<Heard>,
+    stop: &AtomicBool,
+    period: Duration,
+    mode: Mode,
+    ic: &InCounters,
+) {
     let mut next = Instant::now() + period;
     while !stop.load(Ordering::Relaxed) {
-        match rx.recv_timeout(next.saturating_duration_since(Instant::now()).max(Duration::from_millis(1))) {
+        match rx.recv_timeout(
+            next.saturating_duration_since(Instant::now())
+                .max(Duration::from_millis(1)),
+        ) {
             Ok(h) => m.handle(h),
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
@@ -664,9 +693,8 @@ fn main() -> std::process::ExitCode {
         .init();
     let matches = Args::command().get_matches();
     let args = Args::from_arg_matches(&matches).and_then(|mut a| {
-        from_run_dir(&mut a, &matches).map_err(|e| {
-            clap::Error::raw(clap::error::ErrorKind::InvalidValue, format!("--run: {e:#}\n"))
-        })?;
+        from_run_dir(&mut a, &matches)
+            .map_err(|e| clap::Error::raw(clap::error::ErrorKind::InvalidValue, format!("--run: {e:#}\n")))?;
         Ok(a)
     });
     let args = match args {

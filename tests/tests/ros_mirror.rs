@@ -246,7 +246,7 @@ fn ros_2_over_zenoh_sees_the_mirror_and_only_good_operator_messages_come_back() 
             answered: k,
             dropped_malformed: k / 7,
             blocked_for_s: 0.5 * (k % 4) as f64,
-            gridlocked: k % 5 == 0,
+            gridlocked: k.is_multiple_of(5),
             ..Default::default()
         };
         for (kind, msg) in [
@@ -281,7 +281,10 @@ fn ros_2_over_zenoh_sees_the_mirror_and_only_good_operator_messages_come_back() 
         "plain keys (bridge-ros2dds)",
         "way back in: sent",
     ] {
-        assert!(report.contains(what), "the oracle did not check {what}:\n{report}");
+        assert!(
+            report.contains(what),
+            "the oracle did not check {what}:\n{report}"
+        );
     }
 
     // The way back in: exactly the good messages became operator commands, the others were
@@ -321,7 +324,10 @@ fn ros_2_over_zenoh_sees_the_mirror_and_only_good_operator_messages_come_back() 
     assert_eq!(out["ros_publish_failed"], 0, "{out}");
     // Bad input never took a mirror down.
     assert!(rmw_mirror.0.try_wait().unwrap().is_none(), "the rmw mirror died");
-    assert!(plain_mirror.0.try_wait().unwrap().is_none(), "the plain mirror died");
+    assert!(
+        plain_mirror.0.try_wait().unwrap().is_none(),
+        "the plain mirror died"
+    );
 
     // The mirror's login: operator commands only. An agent's command or a measurement put
     // with it is dropped by the router. Each forbidden put is followed by an allowed one on
@@ -351,7 +357,8 @@ fn ros_2_over_zenoh_sees_the_mirror_and_only_good_operator_messages_come_back() 
     };
     ros.put(keys.operator(), encode(&sentinel)).wait().unwrap();
     assert!(
-        wait_until(Duration::from_secs(10), || operator_cmds.lock().unwrap().len() > before),
+        wait_until(Duration::from_secs(10), || operator_cmds.lock().unwrap().len()
+            > before),
         "the ros login's operator command did not arrive"
     );
     let genuine = Sensing {
@@ -359,13 +366,27 @@ fn ros_2_over_zenoh_sees_the_mirror_and_only_good_operator_messages_come_back() 
         ..forged_sensing.clone()
     };
     let sensing_login = open(Role::Sensing);
-    sensing_login.put(keys.sensing(0), encode(&genuine)).wait().unwrap();
+    sensing_login
+        .put(keys.sensing(0), encode(&genuine))
+        .wait()
+        .unwrap();
     assert!(
-        wait_until(Duration::from_secs(10), || foreign_sensing.lock().unwrap().contains(&7)),
+        wait_until(Duration::from_secs(10), || foreign_sensing
+            .lock()
+            .unwrap()
+            .contains(&7)),
         "the genuine measurement did not arrive"
     );
-    assert_eq!(*foreign_sensing.lock().unwrap(), [7], "a measurement put with the ros login got through");
-    assert_eq!(*foreign_cmds.lock().unwrap(), 0, "an agent command put with the ros login got through");
+    assert_eq!(
+        *foreign_sensing.lock().unwrap(),
+        [7],
+        "a measurement put with the ros login got through"
+    );
+    assert_eq!(
+        *foreign_cmds.lock().unwrap(),
+        0,
+        "an agent command put with the ros login got through"
+    );
     // And a session without a valid login is refused outright.
     let mut b = skein_bus::BusArgs::local(&skein_ep, name);
     b.credentials = Some(skein_bus::Credentials {
@@ -373,6 +394,9 @@ fn ros_2_over_zenoh_sees_the_mirror_and_only_good_operator_messages_come_back() 
         password: "not-the-password".into(),
     });
     b.connect_timeout_s = 2.0;
-    assert!(rt.block_on(b.open()).is_err(), "a wrong password opened a session");
+    assert!(
+        rt.block_on(b.open()).is_err(),
+        "a wrong password opened a session"
+    );
     println!("ACL: the ros login put no agent command and no measurement; a wrong password was refused");
 }
