@@ -76,6 +76,11 @@ struct Args {
         default_value = "tcp/127.0.0.1:7447"
     )]
     ros_connect: Vec<String>,
+    /// Where the ROS side listens for rmw_zenoh peers (hiroz's default: tcp/localhost:0,
+    /// which is right when the ROS nodes are on this host; e.g. tcp/0.0.0.0:0 when they are
+    /// not).
+    #[arg(long, value_delimiter = ',')]
+    ros_listen: Vec<String>,
     /// ROS domain id (rmw_zenoh: the first chunk of every key).
     #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
     domain: usize,
@@ -529,10 +534,14 @@ fn run(a: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow!("cannot join the swarm at {}: {e}", a.connect.join(",")))?;
     let out = match a.mode {
         Mode::RmwZenoh => {
-            let ctx = hiroz::context::ZContextBuilder::default()
+            let mut ctx = hiroz::context::ZContextBuilder::default()
                 .with_domain_id(a.domain)
                 .with_connect_endpoints(a.ros_connect.clone())
-                .with_json("scouting/multicast/enabled", false)
+                .with_json("scouting/multicast/enabled", false);
+            if !a.ros_listen.is_empty() {
+                ctx = ctx.with_listen_endpoints(a.ros_listen.clone());
+            }
+            let ctx = ctx
                 .build()
                 .map_err(|e| anyhow!("cannot open the ROS side at {}: {e}", a.ros_connect.join(",")))?;
             let node = ctx
