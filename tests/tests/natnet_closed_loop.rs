@@ -36,7 +36,8 @@ fn the_pyramid_flies_on_natnet_mocap_through_both_bridges() {
 /// The fake Vicon's fault scripts, at the datagram level: frames lost at random (gaps in
 /// Motive's frame numbers), a stall, a mocap restart (frame numbers from zero again, no
 /// datagram for 0.1 s) and short occlusions (tracking-valid bit clear). Each stays below
-/// the radio bridge's 0.2 s mocap-loss limit, so the swarm flies on and converges.
+/// the radio bridge's mocap-loss limit (the envelope's default is 0.2 s; the tests' bridge
+/// file sets 0.5 s for a loaded machine), so the swarm flies on and converges.
 #[test]
 fn natnet_drops_stalls_a_restart_and_occlusions_are_flown_through() {
     let s = fly(
@@ -83,6 +84,7 @@ fn fly(name: &str, faults: &str) -> Stream {
             scenario,
             fake_args: strings(&["--natnet", &motive]),
             rate_hz: 50.0,
+            agents: true,
         },
     );
     swarm.spawn_with_login(
