@@ -322,7 +322,9 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
     let (zmin, zmax) = dr
         .points
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[2]), b.max(p[2])));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p[2]), b.max(p[2]))
+        });
     let lift = (zmax - zmin - 1.5).max(0.0);
     let scenario = format!(
         "# campaign mission {k}: {n} agents, {e} edges, {shape} formation, {graph} graph\n\
