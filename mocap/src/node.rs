@@ -87,10 +87,13 @@ pub fn parse_server(s: &str) -> Result<SocketAddrV4, String> {
         })
 }
 
-/// Run until SIGTERM or Ctrl-C; returns the counters.
-pub async fn run(settings: Settings, bus: skein_bus::BusArgs) -> anyhow::Result<Counters> {
-    let keys = Keys::new(&bus.swarm)?;
-    let session = bus.open().await?;
+/// A mocap bridge's two publishers (every vendor's): frames at real-time priority, sent at
+/// once and dropped rather than queued (a late frame is worth less than the next one),
+/// and the JSON status.
+pub async fn publishers(
+    session: &zenoh::Session,
+    keys: &Keys,
+) -> anyhow::Result<(Publisher<'static>, Publisher<'static>)> {
     let frames = session
         .declare_publisher(keys.mocap_frame())
         .congestion_control(CongestionControl::Drop)
@@ -103,6 +106,14 @@ pub async fn run(settings: Settings, bus: skein_bus::BusArgs) -> anyhow::Result<
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(|e| anyhow!("declare status publisher: {e}"))?;
+    Ok((frames, status))
+}
+
+/// Run until SIGTERM or Ctrl-C; returns the counters.
+pub async fn run(settings: Settings, bus: skein_bus::BusArgs) -> anyhow::Result<Counters> {
+    let keys = Keys::new(&bus.swarm)?;
+    let session = bus.open().await?;
+    let (frames, status) = publishers(&session, &keys).await?;
     let recorder = match &settings.record {
         Some(p) => Some(Recorder::create(p).map_err(|e| anyhow!("--record {}: {e}", p.display()))?),
         None => None,

@@ -253,6 +253,21 @@ pub fn spawn_router(endpoint: &str, secrets: &Path, log: &Path) -> KillOnDrop {
     spawn_logged(&bin("skein-router"), &args, &[], log)
 }
 
+/// Panic with the reason unless python3 can import `modules` (comma-separated), which the
+/// independent oracles of the tests need; `pip` names what to install, as scripts/test
+/// does. A check that passed because its oracle is missing would prove nothing.
+pub fn require_python(modules: &str, pip: &str) {
+    let probe = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .unwrap_or_else(|e| panic!("python3 cannot be run ({e}); scripts/test and CI install it"));
+    assert!(
+        probe.status.success(),
+        "python3 lacks {modules} (pip install {pip}, as scripts/test does): {}",
+        String::from_utf8_lossy(&probe.stderr)
+    );
+}
+
 /// Owned copies of command-line arguments.
 pub fn strings(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| s.to_string()).collect()

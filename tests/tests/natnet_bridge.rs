@@ -18,7 +18,7 @@ use std::time::Duration;
 use skein_bus::zenoh;
 use skein_deploy::acl::{Role, Secrets, USERS_FILE};
 use skein_mocap::fake::{FakeMotive, Script, CLOCK_HZ};
-use skein_mocap::natnet::{DataSet, ModelDef, PlannedBody, RigidBodyDef, SyntheticServer, Version};
+use skein_mocap::natnet::{ModelDef, PlannedBody, SyntheticServer, Version};
 use skein_protocol::{decode, Keys, MocapFrame, Sensing, SensingStatus};
 use skein_tests::*;
 use zenoh::Wait;
@@ -47,20 +47,7 @@ fn yaw_quaternion() -> [f32; 4] {
 }
 
 fn model() -> ModelDef {
-    ModelDef {
-        datasets: [(1, "cf1"), (2, "cf2"), (3, "obstacle")]
-            .into_iter()
-            .map(|(id, name)| {
-                DataSet::RigidBody(RigidBodyDef {
-                    name: name.into(),
-                    id,
-                    parent_id: -1,
-                    offset: [0.0; 3],
-                    tail: vec![0, 0, 0, 0],
-                })
-            })
-            .collect(),
-    }
+    skein_mocap::fake::model_for(&["cf1", "cf2", "obstacle"].map(String::from))
 }
 
 fn server() -> SyntheticServer {

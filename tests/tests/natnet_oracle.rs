@@ -18,29 +18,14 @@ use std::fmt::Write as _;
 use std::process::Command;
 use std::time::Duration;
 
-use skein_mocap::natnet::{
-    DataSet, FrameOfData, ModelDef, PlannedBody, RigidBodyDef, SyntheticServer, Version,
-};
+use skein_mocap::natnet::{FrameOfData, ModelDef, PlannedBody, SyntheticServer, Version};
 use skein_tests::*;
 
 const CLOCK_HZ: u64 = 10_000_000;
 const FRAMES: u32 = 60;
 
 fn model() -> ModelDef {
-    ModelDef {
-        datasets: [(1, "cf1"), (2, "cf2"), (12, "obstacle_ß")]
-            .into_iter()
-            .map(|(id, name)| {
-                DataSet::RigidBody(RigidBodyDef {
-                    name: name.into(),
-                    id,
-                    parent_id: -1,
-                    offset: [0.0; 3],
-                    tail: vec![0, 0, 0, 0],
-                })
-            })
-            .collect(),
-    }
+    skein_mocap::fake::model_for(&["cf1", "cf2", "obstacle_ß"].map(String::from))
 }
 
 /// A Motive position (Y up) and quaternion (x, y, z, w).
@@ -61,7 +46,7 @@ fn bodies(k: u32) -> Vec<(i32, Option<Pose>)> {
             2,
             (k % 7 != 3).then_some(([-1.25e-3, 1.1, 1.0e3], [0.0, 0.0, 0.0, 1.0])),
         ),
-        (12, Some(([f32::MIN_POSITIVE, -0.0, 3.5], [0.5, -0.5, 0.5, 0.5]))),
+        (3, Some(([f32::MIN_POSITIVE, -0.0, 3.5], [0.5, -0.5, 0.5, 0.5]))),
     ]
 }
 
@@ -82,21 +67,6 @@ fn frame(k: u32) -> FrameOfData {
     f
 }
 
-fn python_with_natnet() -> Result<(), String> {
-    let probe = Command::new("python3")
-        .args(["-c", "import natnet"])
-        .output()
-        .map_err(|e| format!("python3 cannot be run ({e}); CI installs it"))?;
-    if probe.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "python3 lacks PyPI natnet (pip install natnet==0.3.0, as scripts/test does): {}",
-            String::from_utf8_lossy(&probe.stderr)
-        ))
-    }
-}
-
 fn f32s(v: &serde_json::Value) -> Vec<f32> {
     // PyPI natnet unpacks f32s into Python floats, which print exactly; back to f32 is exact.
     v.as_array()
@@ -112,9 +82,7 @@ fn bits(v: &[f32]) -> Vec<u32> {
 
 #[test]
 fn pypi_natnet_reads_the_fakes_datagrams_as_the_crate_and_the_script_say() {
-    if let Err(why) = python_with_natnet() {
-        panic!("{why}");
-    }
+    require_python("natnet", "natnet==0.3.0");
     let dir = scratch("natnet-oracle");
     for (version, name, unread) in [(Version::new(4, 0, 0, 0), "4.0", 4), (Version::V4_1, "4.1", 12)] {
         let mut datagrams = vec![model().to_datagram(version).unwrap()];
@@ -163,7 +131,7 @@ fn pypi_natnet_reads_the_fakes_datagrams_as_the_crate_and_the_script_say() {
             .collect();
         assert_eq!(
             names,
-            vec![(1, "cf1".into()), (2, "cf2".into()), (12, "obstacle_ß".into())],
+            vec![(1, "cf1".into()), (2, "cf2".into()), (3, "obstacle_ß".into())],
             "NatNet {name}"
         );
 

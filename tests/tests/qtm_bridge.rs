@@ -71,21 +71,6 @@ fn script() -> Script {
     Box::new(|k| Some(frame(k)))
 }
 
-fn python_with_qtm_rt() -> Result<(), String> {
-    let probe = Command::new("python3")
-        .args(["-c", "import qtm_rt"])
-        .output()
-        .map_err(|e| format!("python3 cannot be run ({e}); CI installs it"))?;
-    if probe.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "python3 lacks Qualisys' qtm-rt (pip install qtm-rt==3.1.0, as scripts/test does): {}",
-            String::from_utf8_lossy(&probe.stderr)
-        ))
-    }
-}
-
 fn f32s(v: &serde_json::Value) -> Vec<Option<f32>> {
     v.as_array()
         .unwrap()
@@ -96,9 +81,7 @@ fn f32s(v: &serde_json::Value) -> Vec<Option<f32>> {
 
 #[test]
 fn qualisys_own_sdk_reads_the_fakes_stream_as_the_script_says() {
-    if let Err(why) = python_with_qtm_rt() {
-        panic!("{why}");
-    }
+    require_python("qtm_rt", "qtm-rt==3.1.0");
     let fake = FakeQtm::start(names(), RATE_HZ, script()).unwrap();
     let out = run_with_deadline(
         Command::new("python3")

@@ -11,26 +11,12 @@ use std::time::Duration;
 
 use skein_tests::*;
 
-fn python_with_oracles() -> Result<(), String> {
-    let probe = Command::new("python3")
-        .args(["-c", "import rosbags, mcap, mcap_ros2"])
-        .output()
-        .map_err(|e| format!("python3 cannot be run ({e}); CI installs it"))?;
-    if probe.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "python3 lacks the ROS oracles (pip install rosbags mcap mcap-ros2-support, as scripts/test does): {}",
-            String::from_utf8_lossy(&probe.stderr)
-        ))
-    }
-}
-
 #[test]
 fn ros_tooling_reads_every_ros_channel_as_the_raw_ones_say() {
-    if let Err(why) = python_with_oracles() {
-        panic!("{why}");
-    }
+    require_python(
+        "rosbags, mcap, mcap_ros2",
+        "rosbags==0.11.9 mcap==1.6.0 mcap-ros2-support==0.6.0",
+    );
     let _g = heavy();
     let dir = scratch("ros-bag");
     let scenario = root().join("examples/pyramid/lockstep.toml");

@@ -26,21 +26,6 @@ use zenoh::Wait;
 
 const DOMAIN: &str = "7";
 
-fn python_with_oracles() -> Result<(), String> {
-    let probe = Command::new("python3")
-        .args(["-c", "import zenoh, rosbags"])
-        .output()
-        .map_err(|e| format!("python3 cannot be run ({e}); CI installs it"))?;
-    if probe.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "python3 lacks the ROS 2-over-Zenoh oracle's modules (pip install eclipse-zenoh==1.10.2 rosbags==0.11.9, as scripts/test does): {}",
-            String::from_utf8_lossy(&probe.stderr)
-        ))
-    }
-}
-
 fn target_dir() -> PathBuf {
     std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
@@ -110,9 +95,7 @@ fn vehicle(id: u32, k: u64) -> VehicleState {
 
 #[test]
 fn ros_2_over_zenoh_sees_the_mirror_and_only_good_operator_messages_come_back() {
-    if let Err(why) = python_with_oracles() {
-        panic!("{why}");
-    }
+    require_python("zenoh, rosbags", "eclipse-zenoh==1.10.2 rosbags==0.11.9");
     let mirror = mirror_bin();
     let name = "rosm";
     let dir = scratch("ros-mirror");

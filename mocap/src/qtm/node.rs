@@ -18,7 +18,6 @@ use anyhow::{anyhow, bail};
 use serde_json::json;
 use skein_protocol::{encode, Keys};
 use zenoh::pubsub::Publisher;
-use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
 use super::wire::{self, Framer, Packet};
@@ -59,18 +58,7 @@ pub fn parse_server(s: &str) -> Result<SocketAddr, String> {
 pub async fn run(settings: Settings, bus: skein_bus::BusArgs) -> anyhow::Result<Counters> {
     let keys = Keys::new(&bus.swarm)?;
     let session = bus.open().await?;
-    let frames = session
-        .declare_publisher(keys.mocap_frame())
-        .congestion_control(CongestionControl::Drop)
-        .priority(Priority::RealTime)
-        .express(true)
-        .await
-        .map_err(|e| anyhow!("declare mocap publisher: {e}"))?;
-    let status = session
-        .declare_publisher(keys.mocap_status())
-        .congestion_control(CongestionControl::Drop)
-        .await
-        .map_err(|e| anyhow!("declare status publisher: {e}"))?;
+    let (frames, status) = crate::node::publishers(&session, &keys).await?;
     tracing::info!(server = %settings.server, up = ?settings.up, key = %keys.mocap_frame(), "QTM bridge up");
     let stop = Arc::new(AtomicBool::new(false));
     let halt = stop.clone();
