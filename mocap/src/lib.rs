@@ -21,3 +21,30 @@ pub mod recording;
 
 /// The NatNet crate the bridge is built on, for its users (tests, emitters).
 pub use natnet;
+
+/// A bridge process's main after its arguments are checked: zenoh's client thread layout,
+/// a one-worker runtime, `bridge` until it ends; exit 1 with one line on an error.
+pub fn run_bridge<T>(
+    name: &str,
+    bridge: impl std::future::Future<Output = anyhow::Result<T>>,
+) -> std::process::ExitCode {
+    skein_bus::use_zenoh_threads(skein_bus::Threads::Client);
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("{name}: cannot start runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(bridge) {
+        Ok(_) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -106,23 +106,5 @@ fn main() -> ExitCode {
         record: args.record,
         replay,
     };
-    skein_bus::use_zenoh_threads(skein_bus::Threads::Client);
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("skein-natnet: cannot start runtime: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    match rt.block_on(node::run(settings, args.bus)) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("skein-natnet: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    skein_mocap::run_bridge("skein-natnet", node::run(settings, args.bus))
 }

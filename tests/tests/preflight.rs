@@ -22,37 +22,18 @@ use skein_tests::*;
 
 const RADIOS: [&[u32]; 2] = [&[0, 1, 2], &[3, 4]];
 
+/// The closed-loop tests' pyramid with its mocap at `mocap_hz`.
 fn scenario(mocap_hz: f64) -> String {
-    format!(
-        "
-duration_s = 300.0
-seed = 7
-[start]
-positions = [[1.0, 1.5, 0.0], [0.5, 1.5, 0.0], [0.0, 1.5, 0.0], [-0.5, 1.5, 0.0], [-1.0, 1.5, 0.0]]
-[vehicle]
-model = 'quadrotor'
-max_speed = 0.5
-radius = 0.1
-[sensing]
-source = 'vicon'
-frame = 'level'
-yaw = 'random'
-[mocap]
-rate_hz = {mocap_hz}
-noise_std = 0.0005
-rotation_noise_deg = 0.0
-latency_s = 0.004
-jitter_s = 0.001
-[avoidance]
-radius = 0.45
-activation = 0.55
-[clock]
-mode = 'realtime'
-rate_hz = 50.0
-[mission]
-takeoff_height = 0.7
-"
-    )
+    let s = PYRAMID_SCENARIO.replacen(
+        "[mocap]\nrate_hz = 100.0\n",
+        &format!("[mocap]\nrate_hz = {mocap_hz}\n"),
+        1,
+    );
+    assert!(
+        s.contains(&format!("rate_hz = {mocap_hz}\n")),
+        "the mocap rate is set"
+    );
+    s
 }
 
 fn start(name: &str, mocap_hz: f64, fake_args: &[&str], agents: bool) -> Swarm {

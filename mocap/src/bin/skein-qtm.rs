@@ -55,23 +55,5 @@ fn main() -> ExitCode {
         silence: Duration::from_secs_f64(args.silence_s),
         status_period: Duration::from_secs_f64(args.status_period_s),
     };
-    skein_bus::use_zenoh_threads(skein_bus::Threads::Client);
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("skein-qtm: cannot start runtime: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    match rt.block_on(node::run(settings, args.bus)) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("skein-qtm: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    skein_mocap::run_bridge("skein-qtm", node::run(settings, args.bus))
 }
