@@ -523,6 +523,15 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
 mod tests {
     use super::*;
 
+    /// The ACL rule with this id (the test fails if there is none).
+    fn rule_named(rules: &[Value], id: &str) -> Value {
+        rules
+            .iter()
+            .find(|r| r["id"] == id)
+            .unwrap_or_else(|| panic!("rule {id}"))
+            .clone()
+    }
+
     #[test]
     fn passwords_are_distinct_and_never_printed() {
         let s = Secrets::generate(3);
@@ -541,13 +550,7 @@ mod tests {
         let acl = access_control(&keys, 5, false);
         assert_eq!(acl["default_permission"], "deny");
         let rules = acl["rules"].as_array().unwrap();
-        let of = |id: &str| {
-            rules
-                .iter()
-                .find(|r| r["id"] == id)
-                .unwrap_or_else(|| panic!("rule {id}"))["key_exprs"]
-                .clone()
-        };
+        let of = |id: &str| rule_named(rules, id)["key_exprs"].clone();
         assert_eq!(
             of("agent-3-publish"),
             json!(["skein/v1/t/agent/3/cmd_vel", "skein/v1/t/agent/3/status"])
@@ -578,13 +581,7 @@ mod tests {
         let keys = Keys::new("t").unwrap();
         let acl = access_control(&keys, 2, false);
         let rules = acl["rules"].as_array().unwrap();
-        let of = |id: &str| {
-            rules
-                .iter()
-                .find(|r| r["id"] == id)
-                .unwrap_or_else(|| panic!("rule {id}"))
-                .clone()
-        };
+        let of = |id: &str| rule_named(rules, id);
         assert_eq!(of("radio-publish")["key_exprs"], json!(["skein/v1/t/radio/**"]));
         assert_eq!(of("radio-publish")["messages"], json!(["put"]));
         let hears = json!([
@@ -607,13 +604,7 @@ mod tests {
         let keys = Keys::new("t").unwrap();
         let acl = access_control(&keys, 2, false);
         let rules = acl["rules"].as_array().unwrap();
-        let of = |id: &str| {
-            rules
-                .iter()
-                .find(|r| r["id"] == id)
-                .unwrap_or_else(|| panic!("rule {id}"))
-                .clone()
-        };
+        let of = |id: &str| rule_named(rules, id);
         assert_eq!(of("mocap-publish")["key_exprs"], json!(["skein/v1/t/mocap/**"]));
         assert_eq!(of("mocap-publish")["messages"], json!(["put"]));
         assert_eq!(of("mocap-publish")["flows"], json!(["ingress"]));
@@ -641,13 +632,7 @@ mod tests {
         let keys = Keys::new("t").unwrap();
         let acl = access_control(&keys, 2, false);
         let rules = acl["rules"].as_array().unwrap();
-        let of = |id: &str| {
-            rules
-                .iter()
-                .find(|r| r["id"] == id)
-                .unwrap_or_else(|| panic!("rule {id}"))
-                .clone()
-        };
+        let of = |id: &str| rule_named(rules, id);
         assert_eq!(of("ros-publish")["key_exprs"], json!(["skein/v1/t/operator"]));
         assert_eq!(of("ros-publish")["messages"], json!(["put"]));
         let hears = json!([

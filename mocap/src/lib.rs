@@ -48,3 +48,32 @@ pub fn run_bridge<T>(
         }
     }
 }
+
+/// The stream timing both bridges take: `--silence-s` and `--status-period-s`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StreamTiming {
+    /// Seconds without a frame before connecting again.
+    #[arg(long, default_value_t = 2.0)]
+    pub silence_s: f64,
+    /// Seconds between status messages (mocap/status, JSON counters).
+    #[arg(long, default_value_t = 1.0)]
+    pub status_period_s: f64,
+}
+
+impl StreamTiming {
+    /// (silence, status period), each checked to be 0.01..=3600 s; the error names the flag.
+    pub fn durations(&self) -> Result<(std::time::Duration, std::time::Duration), String> {
+        for (what, v) in [
+            ("--silence-s", self.silence_s),
+            ("--status-period-s", self.status_period_s),
+        ] {
+            if !(v.is_finite() && (0.01..=3600.0).contains(&v)) {
+                return Err(format!("{what} {v}: expected 0.01..=3600 seconds"));
+            }
+        }
+        Ok((
+            std::time::Duration::from_secs_f64(self.silence_s),
+            std::time::Duration::from_secs_f64(self.status_period_s),
+        ))
+    }
+}

@@ -3,7 +3,6 @@
 use std::collections::BTreeMap;
 use std::net::Ipv4Addr;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use clap::Parser;
 use skein_mocap::map::{parse_body, UpAxis};
@@ -41,12 +40,8 @@ struct Args {
     /// e.g. --body 1=cf1. Repeatable.
     #[arg(long = "body", value_parser = parse_body)]
     bodies: Vec<(i32, String)>,
-    /// Seconds without a frame before connecting again.
-    #[arg(long, default_value_t = 2.0)]
-    silence_s: f64,
-    /// Seconds between status messages (mocap/status, JSON counters).
-    #[arg(long, default_value_t = 1.0)]
-    status_period_s: f64,
+    #[command(flatten)]
+    timing: skein_mocap::StreamTiming,
     #[command(flatten)]
     bus: skein_bus::BusArgs,
 }
@@ -80,15 +75,13 @@ fn main() -> ExitCode {
         },
         None => None,
     };
-    for (what, v) in [
-        ("--silence-s", args.silence_s),
-        ("--status-period-s", args.status_period_s),
-    ] {
-        if !(v.is_finite() && (0.01..=3600.0).contains(&v)) {
-            eprintln!("skein-natnet: {what} {v}: expected 0.01..=3600 seconds");
+    let (silence, status_period) = match args.timing.durations() {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("skein-natnet: {e}");
             return ExitCode::from(2);
         }
-    }
+    };
     let mut overrides = BTreeMap::new();
     for (id, name) in args.bodies {
         if let Some(old) = overrides.insert(id, name.clone()) {
@@ -101,8 +94,8 @@ fn main() -> ExitCode {
         interface: args.interface,
         up: args.up_axis,
         overrides,
-        silence: Duration::from_secs_f64(args.silence_s),
-        status_period: Duration::from_secs_f64(args.status_period_s),
+        silence,
+        status_period,
         record: args.record,
         replay,
     };

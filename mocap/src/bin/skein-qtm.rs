@@ -1,7 +1,6 @@
 //! `skein-qtm`: Qualisys QTM's real-time 6D stream to Skein's `MocapFrame` on Zenoh.
 
 use std::process::ExitCode;
-use std::time::Duration;
 
 use clap::Parser;
 use skein_mocap::map::UpAxis;
@@ -20,12 +19,8 @@ struct Args {
     /// Which axis is up in QTM's global frame (QTM's default: z).
     #[arg(long, value_enum, default_value = "z")]
     up_axis: UpAxis,
-    /// Seconds without a frame before connecting again.
-    #[arg(long, default_value_t = 2.0)]
-    silence_s: f64,
-    /// Seconds between status messages (mocap/status, JSON counters).
-    #[arg(long, default_value_t = 1.0)]
-    status_period_s: f64,
+    #[command(flatten)]
+    timing: skein_mocap::StreamTiming,
     #[command(flatten)]
     bus: skein_bus::BusArgs,
 }
@@ -40,20 +35,18 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    for (what, v) in [
-        ("--silence-s", args.silence_s),
-        ("--status-period-s", args.status_period_s),
-    ] {
-        if !(v.is_finite() && (0.01..=3600.0).contains(&v)) {
-            eprintln!("skein-qtm: {what} {v}: expected 0.01..=3600 seconds");
+    let (silence, status_period) = match args.timing.durations() {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("skein-qtm: {e}");
             return ExitCode::from(2);
         }
-    }
+    };
     let settings = Settings {
         server,
         up: args.up_axis,
-        silence: Duration::from_secs_f64(args.silence_s),
-        status_period: Duration::from_secs_f64(args.status_period_s),
+        silence,
+        status_period,
     };
     skein_mocap::run_bridge("skein-qtm", node::run(settings, args.bus))
 }
