@@ -1,6 +1,8 @@
 //! Helpers for Skein's process-level tests: build the real binaries once, run them with
 //! deadlines, and talk to them over a real Zenoh router on loopback.
 
+pub mod mocap_watch;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::sync::{Mutex, MutexGuard, Once};

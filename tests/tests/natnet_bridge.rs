@@ -16,10 +16,11 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use skein_bus::zenoh;
-use skein_deploy::acl::{Role, Secrets, USERS_FILE};
+use skein_deploy::acl::{Role, Secrets};
 use skein_mocap::fake::{FakeMotive, Script, CLOCK_HZ};
 use skein_mocap::natnet::{ModelDef, PlannedBody, SyntheticServer, Version};
-use skein_protocol::{decode, Keys, MocapFrame, Sensing, SensingStatus};
+use skein_protocol::{decode, Keys, Sensing, SensingStatus};
+use skein_tests::mocap_watch::{MocapSeen, MocapWatch};
 use skein_tests::*;
 use zenoh::Wait;
 
@@ -72,13 +73,7 @@ fn script() -> Script {
     })
 }
 
-#[derive(Default)]
-struct Seen {
-    frames: Vec<MocapFrame>,
-    /// Payloads on `mocap/frame` that did not decode as a valid `MocapFrame`.
-    undecodable: u64,
-    status: Option<serde_json::Value>,
-}
+type Seen = MocapSeen;
 
 struct Rig {
     dir: PathBuf,
@@ -106,49 +101,16 @@ impl Rig {
         extra: &[&str],
         more: impl FnOnce(&Path, &str, &Secrets) -> Vec<KillOnDrop>,
     ) -> Rig {
-        let dir = scratch(name);
-        let keys = Keys::new(name).unwrap();
-        let sdir = dir.join("secrets");
-        let secrets = Secrets::generate(0);
-        secrets.write(&sdir, &keys, &sdir.join(USERS_FILE)).unwrap();
-        let ep = format!("tcp/127.0.0.1:{}", free_port());
-        let router = spawn_router(&ep, &sdir, &dir.join("router.log"));
-
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .unwrap();
-        let mut b = skein_bus::BusArgs::local(&ep, name);
-        b.credentials = Some(secrets.credentials(Role::Observer));
-        b.connect_timeout_s = 20.0;
-        let observer = rt.block_on(b.open()).unwrap();
-        let seen: Arc<Mutex<Seen>> = Arc::default();
-        let s = seen.clone();
-        observer
-            .declare_subscriber(keys.mocap_frame())
-            .callback(move |m| {
-                let mut s = s.lock().unwrap();
-                match decode::<MocapFrame>(&m.payload().to_bytes()) {
-                    Ok(f) => s.frames.push(f),
-                    Err(_) => s.undecodable += 1,
-                }
-            })
-            .background()
-            .wait()
-            .unwrap();
-        let s = seen.clone();
-        observer
-            .declare_subscriber(keys.mocap_status())
-            .callback(move |m| {
-                if let Ok(v) = serde_json::from_slice(&m.payload().to_bytes()) {
-                    s.lock().unwrap().status = Some(v);
-                }
-            })
-            .background()
-            .wait()
-            .unwrap();
-
+        let MocapWatch {
+            dir,
+            keys,
+            secrets,
+            endpoint: ep,
+            seen,
+            rt,
+            observer,
+            router,
+        } = MocapWatch::start(name);
         let others = more(&dir, &ep, &secrets);
         let fake = FakeMotive::start(model(), RATE_HZ, script()).unwrap();
         let mut args = strings(&[
@@ -205,10 +167,7 @@ impl Rig {
 }
 
 fn counter(s: &Seen, name: &str) -> u64 {
-    s.status
-        .as_ref()
-        .and_then(|v| v["counters"][name].as_u64())
-        .unwrap_or(0)
+    s.counter(name)
 }
 
 fn close(a: &[f64], b: &[f64]) -> bool {

@@ -13,16 +13,13 @@
 //!   goes on; QTM closing the connection is followed by a reconnection; SIGTERM exits cleanly.
 
 use std::process::Command;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use skein_bus::zenoh;
-use skein_deploy::acl::{Role, Secrets, USERS_FILE};
+use skein_deploy::acl::Role;
 use skein_mocap::qtm::fake::{FakeQtm, Script};
 use skein_mocap::qtm::wire::{self, matrix, Body6d, Frame6d};
-use skein_protocol::{decode, Keys, MocapFrame};
+use skein_tests::mocap_watch::{MocapSeen, MocapWatch};
 use skein_tests::*;
-use zenoh::Wait;
 
 const RATE_HZ: f64 = 100.0;
 const FIRST: u32 = 9000;
@@ -147,56 +144,22 @@ fn qualisys_own_sdk_reads_the_fakes_stream_as_the_script_says() {
     );
 }
 
-#[derive(Default)]
-struct Seen {
-    frames: Vec<MocapFrame>,
-    status: Option<serde_json::Value>,
-}
-
 #[test]
 fn frames_from_a_fake_qtm_reach_the_bus_and_bad_packets_are_counted() {
     let _g = heavy();
     let name = "qtmbridge";
-    let dir = scratch(name);
-    let keys = Keys::new(name).unwrap();
-    let sdir = dir.join("secrets");
-    let secrets = Secrets::generate(0);
-    secrets.write(&sdir, &keys, &sdir.join(USERS_FILE)).unwrap();
-    let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let _router = spawn_router(&ep, &sdir, &dir.join("router.log"));
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let mut b = skein_bus::BusArgs::local(&ep, name);
-    b.credentials = Some(secrets.credentials(Role::Observer));
-    b.connect_timeout_s = 20.0;
-    let observer = rt.block_on(b.open()).unwrap();
-    let seen: Arc<Mutex<Seen>> = Arc::default();
-    let s = seen.clone();
-    observer
-        .declare_subscriber(keys.mocap_frame())
-        .callback(move |m| {
-            if let Ok(f) = decode::<MocapFrame>(&m.payload().to_bytes()) {
-                s.lock().unwrap().frames.push(f);
-            }
-        })
-        .background()
-        .wait()
-        .unwrap();
-    let s = seen.clone();
-    observer
-        .declare_subscriber(keys.mocap_status())
-        .callback(move |m| {
-            if let Ok(v) = serde_json::from_slice(&m.payload().to_bytes()) {
-                s.lock().unwrap().status = Some(v);
-            }
-        })
-        .background()
-        .wait()
-        .unwrap();
-
+    let MocapWatch {
+        dir,
+        secrets,
+        endpoint: ep,
+        seen,
+        // Held to the end (dropped in reverse: the observer before its runtime, the
+        // router last): the router, the observer's runtime and session.
+        router: _router,
+        rt: _rt,
+        observer: _observer,
+        keys: _,
+    } = MocapWatch::start(name);
     let fake = FakeQtm::start(names(), RATE_HZ, script()).unwrap();
     let mut bridge = spawn_logged(
         &bin("skein-qtm"),
@@ -213,16 +176,11 @@ fn frames_from_a_fake_qtm_reach_the_bus_and_bad_packets_are_counted() {
         &login_env(secrets.credentials(Role::Mocap)),
         &dir.join("bridge.log"),
     );
-    let wait = |limit: u64, what: &str, cond: &dyn Fn(&Seen) -> bool| {
+    let wait = |limit: u64, what: &str, cond: &dyn Fn(&MocapSeen) -> bool| {
         let ok = wait_until(Duration::from_secs(limit), || cond(&seen.lock().unwrap()));
         assert!(ok, "{what}: not within {limit} s; logs in {}", dir.display());
     };
-    let counter = |s: &Seen, c: &str| {
-        s.status
-            .as_ref()
-            .and_then(|v| v["counters"][c].as_u64())
-            .unwrap_or(0)
-    };
+    let counter = |s: &MocapSeen, c: &str| s.counter(c);
     wait(30, "100 frames on the bus", &|s| s.frames.len() >= 100);
     {
         let s = seen.lock().unwrap();
