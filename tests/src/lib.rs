@@ -19,40 +19,45 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
-fn target_dir() -> PathBuf {
+/// Where cargo puts this workspace's builds (`CARGO_TARGET_DIR`, or `target/`).
+pub fn target_dir() -> PathBuf {
     std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| root().join("target"))
 }
 
+/// A `cargo` command for a build from inside a test: without the variables cargo set for
+/// this test binary (its package name, manifest directory, ...). Build scripts such as
+/// ring's rerun when they change, so an inner build that inherited them would rebuild
+/// zenoh's TLS stack, and the next outer `cargo test` would rebuild it back, minutes each on
+/// 2 cores.
+pub fn cargo() -> Command {
+    let mut build = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    for (k, _) in std::env::vars_os() {
+        let k = k.to_string_lossy();
+        let set_for_test = k.starts_with("CARGO_PKG_")
+            || k.starts_with("CARGO_BIN_")
+            || [
+                "CARGO_MANIFEST_DIR",
+                "CARGO_MANIFEST_PATH",
+                "CARGO_CRATE_NAME",
+                "CARGO_PRIMARY_PACKAGE",
+                "CARGO_TARGET_TMPDIR",
+                "CARGO_RUSTC_CURRENT_DIR",
+                "OUT_DIR",
+            ]
+            .contains(&k.as_ref());
+        if set_for_test {
+            build.env_remove(k.as_ref());
+        }
+    }
+    build
+}
+
 /// Build every Skein binary (release, the project's one profile) once per test process.
 pub fn build_binaries() {
     BUILD.call_once(|| {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut build = Command::new(cargo);
-        // Not the variables cargo set for this test binary (its package name, manifest
-        // directory, ...): build scripts such as ring's rerun when they change, so an inner
-        // build that inherited them would rebuild zenoh's TLS stack, and the next outer
-        // `cargo test` would rebuild it back, minutes each on 2 cores.
-        for (k, _) in std::env::vars_os() {
-            let k = k.to_string_lossy();
-            let set_for_test = k.starts_with("CARGO_PKG_")
-                || k.starts_with("CARGO_BIN_")
-                || [
-                    "CARGO_MANIFEST_DIR",
-                    "CARGO_MANIFEST_PATH",
-                    "CARGO_CRATE_NAME",
-                    "CARGO_PRIMARY_PACKAGE",
-                    "CARGO_TARGET_TMPDIR",
-                    "CARGO_RUSTC_CURRENT_DIR",
-                    "OUT_DIR",
-                ]
-                .contains(&k.as_ref());
-            if set_for_test {
-                build.env_remove(k.as_ref());
-            }
-        }
-        let st = build
+        let st = cargo()
             .current_dir(root())
             // The whole workspace's binaries: the same package set as `cargo test
             // --workspace`, so cargo resolves the same features and reuses what that build

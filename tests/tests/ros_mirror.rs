@@ -26,12 +26,6 @@ use zenoh::Wait;
 
 const DOMAIN: &str = "7";
 
-fn target_dir() -> PathBuf {
-    std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join("target"))
-}
-
 /// Build the ros/ workspace (release) into its own target directory, `<target>/ros`, once:
 /// the mirror's zenoh features never meet the main workspace's. scripts/test builds it
 /// first, so here this is a no-op there.
@@ -39,28 +33,7 @@ fn mirror_bin() -> PathBuf {
     static BUILD: Once = Once::new();
     let dir = target_dir().join("ros");
     BUILD.call_once(|| {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut build = Command::new(cargo);
-        // As in skein_tests::build_binaries: not the variables cargo set for this test.
-        for (k, _) in std::env::vars_os() {
-            let k = k.to_string_lossy().into_owned();
-            if k.starts_with("CARGO_PKG_")
-                || k.starts_with("CARGO_BIN_")
-                || [
-                    "CARGO_MANIFEST_DIR",
-                    "CARGO_MANIFEST_PATH",
-                    "CARGO_CRATE_NAME",
-                    "CARGO_PRIMARY_PACKAGE",
-                    "CARGO_TARGET_TMPDIR",
-                    "CARGO_RUSTC_CURRENT_DIR",
-                    "OUT_DIR",
-                ]
-                .contains(&k.as_str())
-            {
-                build.env_remove(&k);
-            }
-        }
-        let st = build
+        let st = cargo()
             .current_dir(root().join("ros"))
             .env("CARGO_TARGET_DIR", &dir)
             .args(["build", "--release"])
