@@ -204,7 +204,8 @@ pub fn router_config(
     set(&mut cfg, "mode", "\"router\"")?;
     let eps = serde_json::to_string(listen).expect("endpoints serialise");
     set(&mut cfg, "listen/endpoints", &eps)?;
-    set(&mut cfg, "connect/endpoints", "[]")?;
+    // `connect/endpoints` stays as the file has it: empty for a lone router (zenoh's
+    // default), the hub for a meshed one (skein_deploy::mesh).
     common(&mut cfg)?;
     Ok(cfg)
 }

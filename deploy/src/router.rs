@@ -29,15 +29,13 @@ pub struct RouterArgs {
 /// silently, so it is refused here with a clear message.
 pub fn config(args: &RouterArgs) -> anyhow::Result<zenoh::Config> {
     let mut cfg = skein_bus::router_config(&args.listen, args.config.as_deref())?;
-    // `router_config` clears the config's connect list (a lone router connects nowhere);
-    // a meshed one names its hub here, or in its config file.
-    let connect = match &args.config {
-        _ if !args.connect.is_empty() => args.connect.clone(),
-        Some(p) => config_connect(p)?,
-        None => Vec::new(),
-    };
-    if !connect.is_empty() {
-        skein_bus::set(&mut cfg, "connect/endpoints", &serde_json::to_string(&connect)?)?;
+    // A meshed router names its hub in its config file, or here (which wins).
+    if !args.connect.is_empty() {
+        skein_bus::set(
+            &mut cfg,
+            "connect/endpoints",
+            &serde_json::to_string(&args.connect)?,
+        )?;
     }
     if let Some(users) = &args.users {
         if !users.is_file() {
@@ -62,19 +60,6 @@ pub fn config(args: &RouterArgs) -> anyhow::Result<zenoh::Config> {
         );
     }
     Ok(cfg)
-}
-
-/// The `connect/endpoints` of a router config file (JSON5), if any.
-fn config_connect(p: &std::path::Path) -> anyhow::Result<Vec<String>> {
-    let c = zenoh::Config::from_file(p).map_err(|e| anyhow!("{}: {e}", p.display()))?;
-    let v = c.get_json("connect/endpoints").unwrap_or_default();
-    let eps: serde_json::Value = serde_json::from_str(&v).unwrap_or_default();
-    // Either a list, or zenoh's per-mode form `{ router: [...] }`.
-    let list = eps.get("router").cloned().unwrap_or(eps);
-    Ok(list
-        .as_array()
-        .map(|a| a.iter().filter_map(|e| e.as_str().map(str::to_owned)).collect())
-        .unwrap_or_default())
 }
 
 /// Run the router until SIGTERM or Ctrl-C.
