@@ -120,6 +120,27 @@ impl Steering {
         threshold: f64,
     ) -> Steering {
         let shape_centroids = shapes.iter().map(|s| centroid(s)).collect();
+        // Assembling wide is a scale maneuver the plan starts with: the swarm holds the
+        // formation at `scale` until it has converged there, then the broadcast scale
+        // closes in to 1 (rate: scale units per second; a maneuver's rate is relative to
+        // its starting size). The scripted maneuvers follow at the formation's own size.
+        let mut plan = plan;
+        let scale = match cfg.assemble {
+            Some(a) => {
+                plan.insert(
+                    0,
+                    Maneuver {
+                        trigger: Trigger::Converged { delay_s: 0.0 },
+                        kind: ManeuverKind::Scale {
+                            factor: 1.0 / a.scale,
+                            rate: a.rate / a.scale,
+                        },
+                    },
+                );
+                a.scale
+            }
+            None => 1.0,
+        };
         let log = plan
             .iter()
             .map(|m| ManeuverLog {
@@ -127,7 +148,14 @@ impl Steering {
                 ..Default::default()
             })
             .collect();
-        let target = shapes.first().cloned().unwrap_or_default();
+        let target = shapes
+            .first()
+            .map(|f| {
+                f.iter()
+                    .map(|p| [p[0] * scale, p[1] * scale, p[2] * scale])
+                    .collect()
+            })
+            .unwrap_or_default();
         Steering {
             plan,
             shapes,
@@ -139,7 +167,7 @@ impl Steering {
             active: None,
             pose: None,
             formation: 0,
-            scale: 1.0,
+            scale,
             target,
             done_at: None,
             below_since: None,
@@ -574,6 +602,7 @@ mod tests {
             leaders: vec![0, 2],
             gain: 0.6,
             feedforward: Feedforward::All,
+            assemble: None,
         }
     }
 
@@ -713,6 +742,43 @@ mod tests {
         let log = s.log();
         assert_eq!(log[0].started_s, Some(7.0));
         assert_eq!(log[0].settled_s, Some(9.0), "the line was reached at 9 s");
+    }
+
+    #[test]
+    fn assembling_wide_holds_the_larger_formation_until_converged_then_closes_in() {
+        let mut c = cfg();
+        c.assemble = Some(skein_config::scenario::Assemble {
+            scale: 1.5,
+            rate: 0.25,
+        });
+        let mut s = Steering::from_parts(vec![], vec![SQUARE.to_vec()], &c, 0.01);
+        assert!(s.has_plan(), "assembling is a maneuver: directives go out");
+        let wide: Vec<[f64; 3]> = SQUARE
+            .iter()
+            .map(|p| [p[0] * 1.5, p[1] * 1.5, p[2] * 1.5])
+            .collect();
+        // Before convergence: every agent is told 1.5, and the wide square is judged.
+        s.update(0.0, &SQUARE);
+        assert_eq!(s.directive(1, SQUARE[1], |v| v).scale, 1.5);
+        assert!(s.last_error > 0.1, "the own-size square is off the wide one");
+        s.update(1.0, &SQUARE);
+        assert!(
+            !s.moving() && s.scale() == 1.5,
+            "not converged at 1.5: no closing in"
+        );
+        // Converged wide: closing in starts and runs at 0.25 scale units per second.
+        s.update(2.0, &wide);
+        assert!(s.moving());
+        s.update(3.0, &wide);
+        assert!((s.scale() - 1.25).abs() < 1e-12, "{}", s.scale());
+        assert!(!s.finished());
+        s.update(4.0, &wide);
+        s.update(5.0, &SQUARE);
+        assert!((s.scale() - 1.0).abs() < 1e-12 && s.finished());
+        // At the end the formation's own size is what is judged.
+        let e = s.update(6.0, &SQUARE).error;
+        assert!(e < 1e-9, "{e}");
+        assert_eq!(s.directive(0, SQUARE[0], |v| v).formation, 0);
     }
 
     #[test]

@@ -188,6 +188,7 @@ mod tests {
             leaders: vec![0],
             gain: 0.6,
             feedforward: skein_config::scenario::Feedforward::All,
+            assemble: None,
         };
         Steering::from_parts(Vec::new(), vec![vec![[0.0; 3]; 2]], &cfg, 0.01)
     }

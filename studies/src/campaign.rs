@@ -89,6 +89,13 @@ pub struct CampaignArgs {
     /// radius: the median distance to the 4th-6th nearest). Both are then made connected.
     #[arg(long, default_value = "knn", value_parser = ["knn", "mixed"])]
     pub graph: String,
+    /// Assemble every formation this much larger first, then close in to its own size
+    /// (`[steering] assemble_scale`, Skein's extension; 1: off, the formation's own size).
+    #[arg(long, default_value_t = 1.0)]
+    pub assemble_scale: f64,
+    /// Closing-in rate after assembling wide, scale units per second.
+    #[arg(long, default_value_t = 0.03)]
+    pub assemble_rate: f64,
 }
 
 /// Which formation a mission drew (`--shapes mixed`).
@@ -325,7 +332,9 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
             (a.min(p[2]), b.max(p[2]))
         });
-    let lift = (zmax - zmin - 1.5).max(0.0);
+    // Assembling wide makes the formation that much taller while it assembles.
+    let assemble = a.assemble_scale.max(1.0);
+    let lift = ((zmax - zmin) * assemble - 1.5).max(0.0);
     let scenario = format!(
         "# campaign mission {k}: {n} agents, {e} edges, {shape} formation, {graph} graph\n\
          formation = \"formation.toml\"\nduration_s = {dur}\nseed = {seed}\n\n\
@@ -334,8 +343,16 @@ fn write_files(dir: &Path, k: u64, seed: u64, dr: &Draw, a: &CampaignArgs) -> an
          [sensing]\nnoise_std = {noise:.4}\nyaw = \"random\"\n\n\
          [avoidance]\n{avoid}\n\n\
          [clock]\nmode = \"lockstep\"\nrate_hz = 50.0\nstep_timeout_s = 2.0\n\n\
-         [mission]\ntakeoff_height = {takeoff}\nland = {land}\nhold_converged_s = 3.0\n",
+         [mission]\ntakeoff_height = {takeoff}\nland = {land}\nhold_converged_s = 3.0\n{steering}",
         n = dr.n,
+        steering = if assemble > 1.0 {
+            format!(
+                "\n[steering]\nassemble_scale = {}\nassemble_rate = {}\n",
+                a.assemble_scale, a.assemble_rate
+            )
+        } else {
+            String::new()
+        },
         e = dr.edges.len(),
         shape = dr.shape.name(),
         graph = dr.graph,
@@ -366,6 +383,8 @@ struct Row {
     edges: usize,
     added: usize,
     lambda_min: f64,
+    shape: Shape,
+    graph: &'static str,
     s: Summary,
 }
 
@@ -423,6 +442,8 @@ fn attempt(a: &CampaignArgs, seed: u64) -> anyhow::Result<Attempt> {
             edges: dr.edges.len(),
             added: dr.edges.len() - drawn_edges,
             lambda_min: gains_lambda,
+            shape: dr.shape,
+            graph: dr.graph,
             s,
         }))),
         Err(e) => Ok(Attempt::Failed(format!("seed {seed}: {e:#}"))),
@@ -479,6 +500,10 @@ fn band_line(label: &str, rows: &[&Row]) -> String {
 pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
     if a.min_agents < 3 || a.max_agents < a.min_agents {
         eprintln!("skein campaign: need 3 <= --min-agents <= --max-agents");
+        return Ok(ExitCode::from(2));
+    }
+    if !(1.0..=3.0).contains(&a.assemble_scale) || !(a.assemble_rate > 0.0 && a.assemble_rate.is_finite()) {
+        eprintln!("skein campaign: --assemble-scale must be in [1, 3] and --assemble-rate positive");
         return Ok(ExitCode::from(2));
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
@@ -580,12 +605,36 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
     }
     bands.push_str(&band_line("all", &all));
     bands.push('\n');
+    // The same by formation and by graph, where a mission could draw more than one kind.
+    let mut kinds = String::new();
+    if a.shapes == "mixed" || a.graph == "mixed" {
+        kinds.push_str(
+            "\n| formation, graph | missions | converged | success | collisions | ground contacts | smallest separation | gridlock | median t_conv | p95 t_conv |\n\
+             |---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for shape in [Shape::Random, Shape::Layers, Shape::Shell, Shape::Lattice] {
+            let group: Vec<&Row> = rows.iter().filter(|r| r.shape == shape).collect();
+            if !group.is_empty() {
+                kinds.push_str(&band_line(shape.name(), &group));
+                kinds.push('\n');
+            }
+        }
+        for graph in ["knn", "range"] {
+            let group: Vec<&Row> = rows.iter().filter(|r| r.graph == graph).collect();
+            if !group.is_empty() {
+                kinds.push_str(&band_line(&format!("{graph} graph"), &group));
+                kinds.push('\n');
+            }
+        }
+    }
+    bands.push_str(&kinds);
     let table = format!(
         "| quantity | value |\n|---|---|\n\
          | missions flown | {} ({} designer rejections skipped, {} failed to run) |\n\
          | agents per mission | {}..={} |\n\
          | law | paper's law (2) + Skein's vertical-offset term |\n\
          | avoidance | {}, escape {} |\n\
+         | assembly | {} |\n\
          | formations | {} |\n\
          | graph | drawn {}, then edges added to lambda_min >= {} ({} missions, {} edges) |\n\
          | mode | {} |\n\
@@ -607,6 +656,14 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         a.max_agents,
         a.avoidance,
         a.escape.as_deref().unwrap_or("default"),
+        if a.assemble_scale > 1.0 {
+            format!(
+                "wide: at {} x the formation's size, then closing in at {}/s (Skein's extension)",
+                a.assemble_scale, a.assemble_rate
+            )
+        } else {
+            "at the formation's own size".to_owned()
+        },
         if a.shapes == "mixed" {
             "mixed: random points, stacked layers, spherical shells, lattices"
         } else {
@@ -637,6 +694,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         .map(|(k, r)| {
             serde_json::json!({
                 "mission": k, "seed": r.seed, "agents": r.n, "edges": r.edges,
+                "formation": r.shape.name(), "graph": r.graph,
                 "edges_added": r.added, "lambda_min": r.lambda_min,
                 "converged": r.s.converged, "success": r.s.success, "formation_error": r.s.formation_error,
                 "landing": r.s.landing, "landing_forced": r.s.landing_forced,
@@ -650,7 +708,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         .collect();
     let json = serde_json::json!({
         "missions": rows.len(), "rejected": rejected, "failed": failed,
-        "avoidance": a.avoidance, "escape": a.escape, "min_lambda": a.min_lambda, "mode": mode.name(), "jobs": jobs,
+        "avoidance": a.avoidance, "escape": a.escape, "assemble_scale": a.assemble_scale, "min_lambda": a.min_lambda, "mode": mode.name(), "jobs": jobs,
         "converged": conv, "success": success, "landing_forced": forced, "gridlock": grid, "gridlock_any": grid_any,
         "collisions": collisions, "missions_with_collisions": colliding, "ground_contacts": ground,
         "min_separation_m": min_sep, "median_time_to_converge_s": median, "p95_time_to_converge_s": p95,

@@ -9,6 +9,8 @@
 //!                         # or "leaders", or "none"
 //! formations = ["line.toml"]  # more formations with gains, for live reshapes (numbered
 //!                         # after the scripted reshape targets)
+//! assemble_scale = 1.5    # assemble the formation this much larger first, then close in
+//! assemble_rate = 0.03    # ... shrinking the scale by this much per second (default 0.03)
 //!
 //! [[maneuvers]]
 //! kind = "translate"      # the centroid along a path at `speed`:
@@ -113,6 +115,26 @@ pub struct Steering {
     pub gain: f64,
     /// Who is also told a commanded velocity (in their own frame) to add to their command.
     pub feedforward: Feedforward,
+    /// Assemble wide, then close in (`assemble_scale`, `assemble_rate`).
+    pub assemble: Option<Assemble>,
+}
+
+/// `[steering] assemble_scale`: the swarm first assembles the formation `scale` times larger
+/// (every desired distance and vertical offset times `scale`, by the operator's broadcast
+/// scale), and once that has converged, the broadcast scale falls to 1 at `rate` per second.
+///
+/// Why: the desired points of a dense formation are kept apart only by the safety margin
+/// (0.7 m horizontally for a 0.45 m keep-out radius), so a layer or a lattice is a wall that
+/// no vehicle can pass through, and a vehicle that must cross one gridlocks. At 1.5 x the
+/// gaps are 1.05 m, wide enough to pass. Shrinking a formation uniformly moves every pair
+/// closer monotonically, and never below its final distance, so the close-in needs no
+/// avoidance. It uses only what the operator broadcasts to every agent alike (a scale), not
+/// communication between agents, and it is Skein's extension, not the paper's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Assemble {
+    pub scale: f64,
+    /// Scale units per second while closing in.
+    pub rate: f64,
 }
 
 /// `[steering] feedforward`: velocity feed-forward during maneuvers.
@@ -179,6 +201,10 @@ pub(super) struct RawSteering {
     /// follow the scripted reshape targets in the formation numbering.
     #[serde(default)]
     formations: Vec<PathBuf>,
+    #[serde(default)]
+    assemble_scale: Option<f64>,
+    #[serde(default)]
+    assemble_rate: Option<f64>,
 }
 
 fn d_gain() -> f64 {
@@ -398,6 +424,23 @@ pub(super) fn check(
         None => default_leaders(&base.points),
     };
     let gain = positive(path, "steering.gain", raw_s.gain.unwrap_or(d_gain()))?;
+    let assemble = match (raw_s.assemble_scale, raw_s.assemble_rate) {
+        (None, None) => None,
+        (None, Some(_)) => return fail(path, "steering.assemble_rate", "only with `assemble_scale`"),
+        (Some(sc), rate) => {
+            let scale = positive(path, "steering.assemble_scale", sc)?;
+            if !(1.0..=3.0).contains(&scale) {
+                return fail(
+                    path,
+                    "steering.assemble_scale",
+                    format!("must be in [1, 3] (1: assemble at the formation's own size), got {scale}"),
+                );
+            }
+            let rate = positive(path, "steering.assemble_rate", rate.unwrap_or(0.03))?;
+            // Exactly 1 is the formation's own size: nothing to do.
+            (scale > 1.0).then_some(Assemble { scale, rate })
+        }
+    };
     Ok(Checked {
         maneuvers,
         extra_formations: extra,
@@ -405,6 +448,7 @@ pub(super) fn check(
             leaders,
             gain,
             feedforward: raw_s.feedforward.unwrap_or(Feedforward::All),
+            assemble,
         },
     })
 }
@@ -484,6 +528,31 @@ mod tests {
         let s = parses(BASE);
         assert!(s.maneuvers.is_empty());
         assert_eq!(s.formations.len(), 1);
+        assert_eq!(s.steering.assemble, None, "the formation's own size by default");
+    }
+
+    #[test]
+    fn assembling_wide_parses_with_a_default_rate_and_1_means_off() {
+        let s = parses(&with("[steering]\nassemble_scale=1.5\n"));
+        assert_eq!(
+            s.steering.assemble,
+            Some(Assemble {
+                scale: 1.5,
+                rate: 0.03
+            })
+        );
+        let s = parses(&with("[steering]\nassemble_scale=2\nassemble_rate=0.1\n"));
+        assert_eq!(
+            s.steering.assemble,
+            Some(Assemble {
+                scale: 2.0,
+                rate: 0.1
+            })
+        );
+        assert_eq!(
+            parses(&with("[steering]\nassemble_scale=1\n")).steering.assemble,
+            None
+        );
     }
 
     #[test]
@@ -575,6 +644,26 @@ mod tests {
             ),
             (with("[steering]\nleaders=[1,1]\n"), "steering.leaders", "twice"),
             (with("[steering]\ngain=0\n"), "steering.gain", "positive"),
+            (
+                with("[steering]\nassemble_scale=0.8\n"),
+                "steering.assemble_scale",
+                "[1, 3]",
+            ),
+            (
+                with("[steering]\nassemble_scale=nan\n"),
+                "steering.assemble_scale",
+                "",
+            ),
+            (
+                with("[steering]\nassemble_scale=1.5\nassemble_rate=0\n"),
+                "steering.assemble_rate",
+                "positive",
+            ),
+            (
+                with("[steering]\nassemble_rate=0.1\n"),
+                "steering.assemble_rate",
+                "only with",
+            ),
         ];
         for (text, field, message) in &cases {
             let err = fails_at(text, field);

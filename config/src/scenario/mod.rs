@@ -98,7 +98,9 @@ pub use clock::{Clock, ClockMode};
 pub use design::{DesignSettings, NORMALISATIONS};
 pub use disturbance::{CommandScale, Disturbance, Downwash, Wind};
 pub use faults::{Fault, OperatorFault};
-pub use maneuvers::{default_leaders, Feedforward, Maneuver, ManeuverKind, Path3, Steering, Trigger};
+pub use maneuvers::{
+    default_leaders, Assemble, Feedforward, Maneuver, ManeuverKind, Path3, Steering, Trigger,
+};
 pub use mission::{Landing, Mission};
 pub use mocap::{Mocap, Occlusion, OcclusionStyle, Window};
 pub use sensing::{Imu, Sensing, SensingFrame, SensingSource, Yaw};
