@@ -74,7 +74,8 @@ struct Args {
     record: Option<PathBuf>,
     /// Stream the mocap as OptiTrack Motive would, NatNet over UDP on this address (Y up,
     /// streaming ids 1, 2, ... in body order; `skein-natnet --server ADDR` turns it back
-    /// into `MocapFrame`s), instead of publishing `MocapFrame`s on Zenoh itself.
+    /// into `MocapFrame`s), instead of publishing `MocapFrame`s on Zenoh itself; the fake
+    /// then opens no Zenoh session (the bus options are ignored).
     #[arg(long, value_name = "IP:PORT")]
     natnet: Option<SocketAddr>,
     #[command(flatten)]
@@ -190,14 +191,23 @@ async fn run(args: Args) -> anyhow::Result<()> {
         None => None,
     });
     let keys = Keys::new(&args.bus.swarm)?;
-    let session = args.bus.open().await?;
-    let frames = session
-        .declare_publisher(keys.mocap_frame())
-        .congestion_control(CongestionControl::Drop)
-        .priority(Priority::RealTime)
-        .express(true)
-        .await
-        .map_err(|e| anyhow!("declare mocap publisher: {e}"))?;
+    // With --natnet the mocap leaves as NatNet datagrams, as a real Motive's does, and the
+    // fake needs no bus at all: it stands for a lab's vehicles and mocap, which are there
+    // before any router is (`skein up --hardware` starts its own).
+    let bus = match args.natnet {
+        Some(_) => None,
+        None => {
+            let session = args.bus.open().await?;
+            let frames = session
+                .declare_publisher(keys.mocap_frame())
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::RealTime)
+                .express(true)
+                .await
+                .map_err(|e| anyhow!("declare mocap publisher: {e}"))?;
+            Some((session, frames))
+        }
+    };
 
     let start = Instant::now();
     let (tx, mut rx) = mpsc::unbounded_channel::<Rx>();
@@ -355,7 +365,9 @@ async fn run(args: Args) -> anyhow::Result<()> {
                         !args.hide_body.contains(&(k - 1))
                     });
                 }
-                let _ = frames.put(encode(&f)).await;
+                if let Some((_, frames)) = &bus {
+                    let _ = frames.put(encode(&f)).await;
+                }
             }
         }
         for (i, s) in shared.iter().enumerate() {
@@ -363,7 +375,10 @@ async fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     rec.flush();
-    let _ = session.close().await;
+    if let Some((session, frames)) = bus {
+        drop(frames);
+        let _ = session.close().await;
+    }
     Ok(())
 }
 
