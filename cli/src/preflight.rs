@@ -83,10 +83,9 @@ pub fn main(a: PreflightArgs) -> anyhow::Result<ExitCode> {
     let vehicles: Vec<Vehicle> = cfg
         .radios
         .iter()
-        .enumerate()
-        .flat_map(|(r, radio)| {
+        .flat_map(|radio| {
             radio.vehicles.iter().map(move |v| Vehicle {
-                radio: r as u32,
+                radio: radio.id,
                 agent: v.spec.agent,
                 body: v.spec.body.clone(),
                 quality_expected: matches!(v.uri, LinkUri::Radio { .. }),
@@ -271,7 +270,11 @@ fn print_table(
         a.bus.connect.join(","),
         a.config.display(),
         vehicles.len(),
-        vehicles.iter().map(|v| v.radio + 1).max().unwrap_or(0),
+        vehicles
+            .iter()
+            .map(|v| v.radio)
+            .collect::<std::collections::BTreeSet<_>>()
+            .len(),
         watched,
         heard.frames,
         if heard.bad_frames > 0 {

@@ -16,6 +16,7 @@
 //! mocap_rate_hz = [80.0, 120.0]
 //!
 //! [[radio]]                           # one Crazyradio (or one CrazySim host)
+//! id = 0                              # optional: its number on the bus (default: its place here)
 //! broadcast = "radio://0/80"          # optional; see below
 //! [[radio.vehicle]]
 //! agent = 0
@@ -70,6 +71,10 @@ pub struct VehicleConfig {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct RadioConfig {
+    /// The radio's number on the bus (`radio/<id>/telemetry`): `id = N` in the file, else
+    /// its place among the file's radios. Several bridge processes on one swarm (`skein up
+    /// --hardware` writes one file per process) give their radios distinct ids.
+    pub id: u32,
     pub vehicles: Vec<VehicleConfig>,
     pub broadcast: Broadcast,
 }
@@ -167,6 +172,7 @@ struct RawSafety {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRadio {
+    id: Option<u32>,
     broadcast: Option<RawBroadcast>,
     #[serde(default)]
     vehicle: Vec<RawVehicle>,
@@ -381,7 +387,15 @@ impl BridgeConfig {
                 }
                 None => default_broadcast(r, &vehicles)?,
             };
-            radios.push(RadioConfig { vehicles, broadcast });
+            let id = rr.id.unwrap_or(r as u32);
+            if let Some(other) = radios.iter().position(|o: &RadioConfig| o.id == id) {
+                return err(format!("radios {other} and {r} both have id {id}"));
+            }
+            radios.push(RadioConfig {
+                id,
+                vehicles,
+                broadcast,
+            });
         }
         Ok(BridgeConfig {
             rate_hz: raw.rate_hz,
@@ -466,8 +480,22 @@ pose_id = 3
             Broadcast::Udp(vec!["127.0.0.1:19849".parse().unwrap()])
         );
         assert_eq!(c.radios[1].vehicles[0].spec.pose_id, 3);
+        assert_eq!(
+            (c.radios[0].id, c.radios[1].id),
+            (0, 1),
+            "ids default to the place"
+        );
         assert_eq!(c.limits.fence_min, [-2.0, -2.0, -0.05]);
         assert_eq!(c.limits.fence_max, Limits::default().fence_max);
+    }
+
+    #[test]
+    fn a_radio_id_names_its_telemetry() {
+        let c = BridgeConfig::parse(
+            "[[radio]]\nid = 7\n[[radio.vehicle]]\nagent=3\nuri='udp://127.0.0.1:19850'\npose_id=1\n",
+        )
+        .unwrap();
+        assert_eq!(c.radios[0].id, 7);
     }
 
     #[test]
@@ -523,6 +551,12 @@ pose_id = 3
                 "[preflight]: mocap_rate_hz",
             ),
             (format!("[preflight]\nbogus = 1\n{v}"), "unknown field"),
+            (
+                format!(
+                    "{v}[[radio]]\nid = 0\n[[radio.vehicle]]\nagent=1\nuri='udp://127.0.0.1:2'\npose_id=2\n"
+                ),
+                "both have id 0",
+            ),
         ] {
             match BridgeConfig::parse(&text) {
                 Err(e) => assert!(e.to_string().contains(needle), "{text:?}: {e}"),

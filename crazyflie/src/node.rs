@@ -217,7 +217,7 @@ impl BridgeNode {
         for r in 0..cores.len() {
             telemetry_pubs.push(
                 session
-                    .declare_publisher(keys.radio_telemetry(r as u32))
+                    .declare_publisher(keys.radio_telemetry(cfg.radios[r].id))
                     .congestion_control(CongestionControl::Drop)
                     .priority(Priority::DataHigh)
                     .await
@@ -424,7 +424,7 @@ impl BridgeNode {
                             }
                         }
                         let msg = RadioTelemetry {
-                            radio: r as u32,
+                            radio: cfg.radios[r].id,
                             vehicles,
                             mocap_frames: core.mocap_frames,
                             pose_broadcasts: core.pose_broadcasts,
