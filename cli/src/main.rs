@@ -5,6 +5,7 @@
 mod bench_runtime;
 mod containers;
 mod design;
+mod hardware;
 mod ops;
 mod plot;
 mod preflight;

@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use crate::hardware::Hardware;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use skein_config::scenario::ClockMode;
@@ -107,6 +108,12 @@ pub struct UpArgs {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Fly real vehicles: the hardware file (TOML, see examples/pyramid/hardware.toml)
+    /// maps radios and mocap bodies to agents and names the mocap source and the envelope.
+    /// The mocap bridge, the sensing service and one radio bridge per radio (or group) run
+    /// instead of the simulated world; the agents are the same. Exit 2 for a bad file.
+    #[arg(long, value_name = "HW.toml")]
+    pub hardware: Option<PathBuf>,
     #[command(flatten)]
     pub observe: ObserveArgs,
 }
@@ -211,12 +218,32 @@ pub fn up(a: UpArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(2));
         }
     };
+    // The hardware file is checked against the scenario before anything starts.
+    let hardware = match a.hardware.as_deref().map(|p| Hardware::load(p, &scenario)) {
+        None => None,
+        Some(Ok(h)) => Some(h),
+        Some(Err(e)) => {
+            eprintln!("skein up: {e}");
+            return Ok(ExitCode::from(2));
+        }
+    };
     let dir = a.out.unwrap_or_else(|| timestamped("up"));
-    println!(
-        "skein up: {} agents, real time, run directory {}",
-        scenario.formation.n(),
-        dir.display()
-    );
+    match &hardware {
+        None => println!(
+            "skein up: {} agents, real time, run directory {}",
+            scenario.formation.n(),
+            dir.display()
+        ),
+        Some(h) => println!(
+            "skein up: {} agents on hardware ({}): mocap {}, {} radio bridge process(es) [{}]; run directory {}",
+            scenario.formation.n(),
+            h.path.display(),
+            h.mocap.name(),
+            h.bridges.len(),
+            h.bridges.iter().map(|b| b.name.as_str()).collect::<Vec<_>>().join(", "),
+            dir.display()
+        ),
+    }
     let gains = resolve_gains(&scenario, a.launch.gains, &dir, !a.quiet)?;
     let mut spec = MissionSpec::new(scenario, gains, dir.clone(), a.launch.swarm);
     spec.t0 = t0;
@@ -228,9 +255,51 @@ pub fn up(a: UpArgs) -> anyhow::Result<ExitCode> {
     spec.restart_crashed = a.restart_crashed;
     spec.observer = a.observe.options();
     spec.announce = true;
+    if let Some(h) = hardware {
+        spec.hardware = Some(h.plan());
+        return up_hardware(spec, &dir);
+    }
     let s = execute(spec)?;
     print_summary(&s, &dir);
     Ok(ExitCode::SUCCESS)
+}
+
+/// `skein up --hardware`: exit 0 once every vehicle is down, 3 if the launcher stopped
+/// waiting for one (the bridges still land what flies when they are stopped).
+fn up_hardware(spec: MissionSpec, dir: &Path) -> anyhow::Result<ExitCode> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let s = rt.block_on(skein_deploy::run_hardware_mission(spec))?;
+    let pct = |e: Option<f64>| e.map_or("-".to_owned(), |e| format!("{:.3}%", e * 100.0));
+    println!(
+        "{}: end={} converged={} formation_error={} (mocap) min_separation={} agents={} all_down={} wall_time={:.1}s",
+        if s.all_down { "DOWN" } else { "NOT ALL DOWN" },
+        if s.end_reason.is_empty() { "none" } else { &s.end_reason },
+        s.converged,
+        pct(s.formation_error),
+        s.min_separation_m.map_or("-".to_owned(), |m| format!("{m:.3} m")),
+        s.agents,
+        s.all_down,
+        s.wall_time_s
+    );
+    for v in &s.vehicles {
+        println!("  agent {}: {} {}", v.agent, v.phase, v.reason);
+    }
+    for e in &s.early_exits {
+        println!("  warning: {e}");
+    }
+    println!(
+        "  summary: {}",
+        dir.join(skein_deploy::hardware_mission::SUMMARY_FILE).display()
+    );
+    Ok(if s.all_down {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    })
 }
 
 fn timestamped(kind: &str) -> PathBuf {

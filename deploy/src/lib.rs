@@ -11,6 +11,8 @@
 //!   plan, start, then [`supervise`] (crashes, faults, Ctrl-C, CPU) until the world ends.
 //! - [`runinfo`]: how tools find a running swarm (`swarm.json`, the `current` pointer).
 //! - [`operator`]: `skein status`, `skein land`, `skein estop`.
+//! - [`hardware_mission`]: a mission on real vehicles (`skein up --hardware`): the mocap
+//!   and radio bridges in the world's place, the launcher keeping the mission's clock.
 //! - [`faults`]: scripted process faults (kill and restart an agent, restart the router,
 //!   operator commands), carried out at the right mission time.
 //! - [`compose`]: a docker-compose directory for a scenario.
@@ -22,6 +24,7 @@
 pub mod acl;
 pub mod compose;
 pub mod faults;
+pub mod hardware_mission;
 pub mod images;
 pub mod mesh;
 pub mod mission;
@@ -37,8 +40,8 @@ pub mod tls;
 pub mod transport;
 
 pub use mission::{
-    cpu_seconds, run_mission, run_mission_with_stand_in, CpuTimes, MissionOutcome, MissionSpec, StandIn,
-    Startup,
+    cpu_seconds, run_hardware_mission, run_mission, run_mission_with_stand_in, CpuTimes, MissionOutcome,
+    MissionSpec, StandIn, Startup,
 };
 pub use observer::ObserverOptions;
 pub use swarm::{Member, Swarm};

@@ -13,6 +13,7 @@ use skein_config::{AgentConfig, Scenario};
 use skein_protocol::{Keys, Summary};
 
 use crate::acl::{Role, Secrets, USERS_FILE};
+use crate::hardware_mission::{supervise_hardware, HardwarePlan, HardwareSummary};
 use crate::observer::{Observer, ObserverOptions};
 use crate::procs::{binary, free_port, ProcSpec};
 use crate::runinfo;
@@ -45,6 +46,9 @@ pub struct MissionSpec {
     pub t0: Instant,
     /// Mutual TLS on the bus (a CA and one certificate per process, on top of the logins).
     pub tls: bool,
+    /// Real vehicles (`skein up --hardware`): the mocap bridge, the sensing service and
+    /// the radio bridges instead of the simulated world ([`crate::hardware_mission`]).
+    pub hardware: Option<HardwarePlan>,
 }
 
 /// Benchmarks only ([`run_mission_with_stand_in`]): a program that takes every agent's
@@ -74,6 +78,7 @@ impl MissionSpec {
             announce: false,
             t0: Instant::now(),
             tls: false,
+            hardware: None,
         }
     }
 }
@@ -190,7 +195,9 @@ pub fn plan(
     }
     world_args.extend(common.iter().cloned());
     // `source = "vicon"`: the world only publishes mocap frames; the sensing service turns
-    // them into measurements. It gets the same scenario, seed and clock as the world.
+    // them into measurements. It gets the same scenario, seed and clock as the world. (On
+    // hardware the scenario must sense through the mocap: `skein up` checks its hardware file
+    // against it, cli/src/hardware.rs.)
     let sensing = if spec.scenario.sensing.source == SensingSource::Vicon {
         let mut args = world_args.clone();
         if let Some(i) = args.iter().position(|a| a == "--out") {
@@ -205,11 +212,51 @@ pub fn plan(
     } else {
         None
     };
-    let world = ProcSpec {
-        name: "world".into(),
-        program: binary("skein-world")?,
-        args: world_args,
-        envs: creds(Role::World),
+    let (world, mocap_bridge, radio_bridges) = match &spec.hardware {
+        None => (
+            Some(ProcSpec {
+                name: "world".into(),
+                program: binary("skein-world")?,
+                args: world_args,
+                envs: creds(Role::World),
+            }),
+            None,
+            Vec::new(),
+        ),
+        Some(hw) => {
+            let mocap_bridge = match &hw.mocap {
+                Some(m) => {
+                    let mut args = m.args.clone();
+                    args.extend(common.iter().cloned());
+                    Some(ProcSpec {
+                        name: "mocap".into(),
+                        program: binary(&m.program)?,
+                        args,
+                        envs: creds(Role::Mocap),
+                    })
+                }
+                None => None,
+            };
+            // The launcher's derived files, one per bridge process, next to the logs.
+            let files = hw.write(&spec.run_dir.join("hardware"))?;
+            let program = binary("skein-crazyflie")?;
+            let radio_bridges = hw
+                .bridges
+                .iter()
+                .zip(files)
+                .map(|(b, file)| {
+                    let mut args = vec!["--config".to_owned(), file.display().to_string()];
+                    args.extend(common.iter().cloned());
+                    ProcSpec {
+                        name: format!("bridge-{}", b.name),
+                        program: program.clone(),
+                        args,
+                        envs: creds(Role::Radio),
+                    }
+                })
+                .collect();
+            (None, mocap_bridge, radio_bridges)
+        }
     };
     let agent_bin = binary("skein-agent")?;
     let agents = (0..spec.scenario.formation.n() as u32)
@@ -250,6 +297,8 @@ pub fn plan(
         router_addr: Listener::of(endpoint),
         world,
         sensing,
+        mocap_bridge,
+        radio_bridges,
         agents,
     })
 }
@@ -279,45 +328,20 @@ pub async fn run_mission_with_stand_in(
 }
 
 async fn launch(spec: MissionSpec, stand_in: Option<&StandIn>) -> anyhow::Result<MissionOutcome> {
-    let n = spec.scenario.formation.n();
-    let keys = Keys::new(&spec.swarm)?;
-    std::fs::create_dir_all(&spec.run_dir).with_context(|| format!("creating {}", spec.run_dir.display()))?;
-    let transport = match spec.transport {
-        Some(t) => t,
-        None => Transport::from_env()?,
-    };
-    let (endpoint, socket) = router_endpoint(&spec, transport)?;
-    let secrets = if spec.tls {
-        Secrets::generate(n).with_tls()?
-    } else {
-        Secrets::generate(n)
-    };
-    // Absolute: the configs name the TLS files by path, and children may run elsewhere.
-    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
-    secrets.write(&sdir, &keys, &sdir.join(USERS_FILE))?;
-    let mut swarm = match Swarm::start_router(plan(&spec, &endpoint, &secrets, stand_in)?).await {
-        Ok(s) => s,
-        Err(e) => {
-            // A socket in the run directory may be another launcher's (zenoh's lock file
-            // refused ours): leave it. A fallback name is this launcher's own.
-            socket.iter().filter(|s| s.fallback).for_each(UnixSocket::remove);
-            return Err(e);
-        }
-    };
-    let result = fly(&spec, &keys, &endpoint, &secrets, &mut swarm).await;
-    swarm.shutdown(Duration::from_secs(3)).await;
-    // A router that closed removed its socket; one that was killed (a fault, a crash) did not.
-    socket.iter().for_each(UnixSocket::remove);
-    if spec.announce {
-        runinfo::clear_current(&spec.run_dir);
+    if spec.hardware.is_some() {
+        bail!("a mission on hardware is flown with run_hardware_mission");
     }
-    let Supervised {
+    let (flown, endpoint, restarts) = start_and_fly(&spec, stand_in).await?;
+    let Flown::Sim(Supervised {
         early_exits,
         startup,
         faults_log,
         cpu,
         cpu_in_flight,
-    } = result?;
+    }) = flown
+    else {
+        bail!("the simulated mission ended without its supervisor's report");
+    };
     let path = spec.run_dir.join("summary.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let mut summary: Summary =
@@ -335,8 +359,70 @@ async fn launch(spec: MissionSpec, stand_in: Option<&StandIn>) -> anyhow::Result
         endpoint,
         early_exits,
         startup,
-        restarts: swarm.restarts.iter().map(|(m, k)| (m.to_string(), *k)).collect(),
+        restarts,
     })
+}
+
+/// `skein up --hardware`: the mission on real vehicles (or the fake firmware), from the
+/// router to the last vehicle down; its summary is also written to
+/// `DIR/hardware-summary.json`.
+pub async fn run_hardware_mission(spec: MissionSpec) -> anyhow::Result<HardwareSummary> {
+    if spec.hardware.is_none() {
+        bail!("run_hardware_mission needs a hardware file");
+    }
+    match start_and_fly(&spec, None).await?.0 {
+        Flown::Hardware(s) => Ok(s),
+        Flown::Sim(_) => bail!("the hardware mission ended without its supervisor's report"),
+    }
+}
+
+/// What the supervisor of either kind of mission reports.
+enum Flown {
+    Sim(Supervised),
+    Hardware(HardwareSummary),
+}
+
+/// Everything both kinds of mission share: the run directory, the router and its
+/// credentials, the members, and their shutdown. The report, the router's endpoint and the
+/// restarts.
+async fn start_and_fly(
+    spec: &MissionSpec,
+    stand_in: Option<&StandIn>,
+) -> anyhow::Result<(Flown, String, Vec<(String, u32)>)> {
+    let n = spec.scenario.formation.n();
+    let keys = Keys::new(&spec.swarm)?;
+    std::fs::create_dir_all(&spec.run_dir).with_context(|| format!("creating {}", spec.run_dir.display()))?;
+    let transport = match spec.transport {
+        Some(t) => t,
+        None => Transport::from_env()?,
+    };
+    let (endpoint, socket) = router_endpoint(spec, transport)?;
+    let secrets = if spec.tls {
+        Secrets::generate(n).with_tls()?
+    } else {
+        Secrets::generate(n)
+    };
+    // Absolute: the configs name the TLS files by path, and children may run elsewhere.
+    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
+    secrets.write(&sdir, &keys, &sdir.join(USERS_FILE))?;
+    let mut swarm = match Swarm::start_router(plan(spec, &endpoint, &secrets, stand_in)?).await {
+        Ok(s) => s,
+        Err(e) => {
+            // A socket in the run directory may be another launcher's (zenoh's lock file
+            // refused ours): leave it. A fallback name is this launcher's own.
+            socket.iter().filter(|s| s.fallback).for_each(UnixSocket::remove);
+            return Err(e);
+        }
+    };
+    let result = fly(spec, &keys, &endpoint, &secrets, &mut swarm).await;
+    swarm.shutdown(Duration::from_secs(3)).await;
+    // A router that closed removed its socket; one that was killed (a fault, a crash) did not.
+    socket.iter().for_each(UnixSocket::remove);
+    if spec.announce {
+        runinfo::clear_current(&spec.run_dir);
+    }
+    let restarts = swarm.restarts.iter().map(|(m, k)| (m.to_string(), *k)).collect();
+    Ok((result?, endpoint, restarts))
 }
 
 /// The router's endpoint for `transport`, and for a Unix socket the socket (to remove
@@ -381,7 +467,7 @@ async fn fly(
     endpoint: &str,
     secrets: &Secrets,
     swarm: &mut Swarm,
-) -> anyhow::Result<Supervised> {
+) -> anyhow::Result<Flown> {
     let bus = BusArgs {
         credentials: Some(secrets.credentials(Role::Operator)),
         // With TLS the operator's config file holds its certificate and the CA.
@@ -419,12 +505,38 @@ async fn fly(
         &observer_env,
     )
     .await?;
-    let result = match swarm.start_members() {
-        Ok(()) => supervise(spec, keys, endpoint, &session, swarm).await,
-        Err(e) => Err(e),
+    let result = match (swarm.start_members(), &spec.hardware) {
+        (Err(e), _) => Err(e),
+        (Ok(()), None) => supervise(spec, keys, endpoint, &session, swarm)
+            .await
+            .map(Flown::Sim),
+        (Ok(()), Some(hw)) => {
+            // The operator's login publishes the land and e-stop; what the launcher must
+            // hear on hardware (the bridges' telemetry, the mocap) is the observer's to read.
+            let listen = BusArgs {
+                credentials: Some(secrets.credentials(Role::Observer)),
+                zenoh_config: secrets.tls().then(|| {
+                    spec.run_dir
+                        .join("secrets")
+                        .join(format!("{}.json5", Role::Observer.user()))
+                }),
+                ..BusArgs::local(endpoint, &spec.swarm)
+            };
+            match listen.open().await {
+                Ok(ears) => {
+                    let r = supervise_hardware(spec, hw, keys, endpoint, &session, &ears, swarm).await;
+                    let _ = ears.close().await;
+                    r.map(Flown::Hardware)
+                }
+                Err(e) => Err(anyhow::anyhow!("opening the launcher's listening session: {e}")),
+            }
+        }
     };
     if let Some(o) = observer {
-        finish_observer(o, result.is_ok(), swarm).await;
+        // On hardware no world publishes a summary: the observer is stopped, and closes
+        // its recording then.
+        let summary_coming = result.is_ok() && spec.hardware.is_none();
+        finish_observer(o, summary_coming, swarm).await;
     }
     let _ = session.close().await;
     result

@@ -95,6 +95,7 @@ impl Listening {
 
 /// Ctrl-C (or SIGTERM): the first lands, the second is an emergency stop, the third (or
 /// any before the mission flies) stops every process.
+#[derive(Default)]
 pub struct Interrupts {
     count: u64,
 }
@@ -324,8 +325,8 @@ pub async fn supervise(
             match exit.who {
                 Member::World => {}
                 _ if exit.intended => {}
-                Member::Sensing => {
-                    eprintln!("skein: the sensing service exited ({how})");
+                Member::Sensing | Member::MocapBridge | Member::RadioBridge(_) => {
+                    eprintln!("skein: the {} exited ({how})", exit.who);
                 }
                 Member::Agent(i) => {
                     eprintln!("skein: agent {i} exited early ({how})");

@@ -13,6 +13,10 @@ use anyhow::{bail, Context};
 use crate::procs::{Proc, ProcSpec};
 use crate::transport::Listener;
 
+/// How long a radio bridge may take to exit after SIGTERM: it lands every airborne
+/// vehicle first, for up to 15 s (`skein-crazyflie`'s own limit), plus a margin.
+pub const RADIO_BRIDGE_GRACE: Duration = Duration::from_secs(20);
+
 /// A member of the swarm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Member {
@@ -20,6 +24,10 @@ pub enum Member {
     World,
     /// The sensing service (`skein-sensing`, scenarios with `source = "vicon"`).
     Sensing,
+    /// On hardware (`skein up --hardware`): the mocap bridge (`skein-natnet`, `skein-qtm`).
+    MocapBridge,
+    /// On hardware: radio bridge process `k` (`skein-crazyflie`), in the hardware file's order.
+    RadioBridge(u32),
     Agent(u32),
 }
 
@@ -29,6 +37,8 @@ impl fmt::Display for Member {
             Member::Router => f.write_str("router"),
             Member::World => f.write_str("world"),
             Member::Sensing => f.write_str("sensing service"),
+            Member::MocapBridge => f.write_str("mocap bridge"),
+            Member::RadioBridge(k) => write!(f, "radio bridge {k}"),
             Member::Agent(i) => write!(f, "agent {i}"),
         }
     }
@@ -44,9 +54,14 @@ pub struct SwarmPlan {
     /// starting the others (they would wait by themselves, but retrying costs up to a
     /// retry period).
     pub router_addr: Option<Listener>,
-    pub world: ProcSpec,
+    /// The simulated world; `None` on hardware, where the bridges take its place.
+    pub world: Option<ProcSpec>,
     /// The sensing service, when the scenario has one.
     pub sensing: Option<ProcSpec>,
+    /// On hardware: the mocap bridge, if the launcher starts one.
+    pub mocap_bridge: Option<ProcSpec>,
+    /// On hardware: the radio bridges.
+    pub radio_bridges: Vec<ProcSpec>,
     pub agents: Vec<ProcSpec>,
 }
 
@@ -95,12 +110,20 @@ impl Swarm {
         Ok(swarm)
     }
 
-    /// The world, the sensing service (if any) and the agents.
+    /// The world (or on hardware the mocap bridge), the sensing service (if any), the
+    /// radio bridges (hardware) and the agents.
     pub fn start_members(&mut self) -> anyhow::Result<()> {
-        let mut members = vec![Member::World];
+        let mut members = Vec::new();
+        if self.plan.world.is_some() {
+            members.push(Member::World);
+        }
+        if self.plan.mocap_bridge.is_some() {
+            members.push(Member::MocapBridge);
+        }
         if self.plan.sensing.is_some() {
             members.push(Member::Sensing);
         }
+        members.extend((0..self.plan.radio_bridges.len() as u32).map(Member::RadioBridge));
         members.extend((0..self.plan.agents.len() as u32).map(Member::Agent));
         for m in members {
             let proc = self
@@ -168,12 +191,18 @@ impl Swarm {
     pub fn spec(&self, who: Member) -> &ProcSpec {
         match who {
             Member::Router => &self.plan.router,
-            Member::World => &self.plan.world,
+            Member::World => self.plan.world.as_ref().expect("the swarm has a world"),
             Member::Sensing => self
                 .plan
                 .sensing
                 .as_ref()
                 .expect("the swarm has a sensing service"),
+            Member::MocapBridge => self
+                .plan
+                .mocap_bridge
+                .as_ref()
+                .expect("the swarm has a mocap bridge"),
+            Member::RadioBridge(k) => &self.plan.radio_bridges[k as usize],
             Member::Agent(i) => &self.plan.agents[i as usize],
         }
     }
@@ -293,9 +322,23 @@ impl Swarm {
         }
     }
 
-    /// Stop everything: agents and world first (they say goodbye over the bus), the router
-    /// last.
+    /// Stop everything: on hardware the radio bridges first, while the mocap and the
+    /// agents still run (a bridge lands its airborne vehicles before it exits, up to 15 s,
+    /// and needs the mocap to see them down); then agents and world (they say goodbye over
+    /// the bus), the router last.
     pub async fn shutdown(&mut self, grace: Duration) {
+        let bridges: Vec<Member> = (0..self.plan.radio_bridges.len() as u32)
+            .map(Member::RadioBridge)
+            .collect();
+        for m in &bridges {
+            if let Some(s) = self.slots.get_mut(m) {
+                s.intended = true;
+                s.proc.signal(libc::SIGTERM);
+            }
+        }
+        for m in &bridges {
+            self.stop(*m, grace.max(RADIO_BRIDGE_GRACE)).await;
+        }
         let mut order: Vec<Member> = self
             .slots
             .keys()
@@ -305,7 +348,12 @@ impl Swarm {
         if self.plan.sensing.is_some() {
             order.push(Member::Sensing);
         }
-        order.push(Member::World);
+        if self.plan.mocap_bridge.is_some() {
+            order.push(Member::MocapBridge);
+        }
+        if self.plan.world.is_some() {
+            order.push(Member::World);
+        }
         // SIGTERM to all agents at once, then wait: N agents do not cost N x grace.
         for m in &order {
             if let Some(s) = self.slots.get_mut(m) {
