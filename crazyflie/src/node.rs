@@ -2,8 +2,12 @@
 //! radios.
 //!
 //! - Zenoh: one subscriber per served agent's `cmd_vel`, one on `mocap/frame`, one on
-//!   `operator` (land, e-stop); telemetry out on `radio/<r>/telemetry` about once a second.
-//!   Callbacks only queue; one loop owns the cores.
+//!   `operator` (land, e-stop), one on `radio/grounded`; telemetry out on
+//!   `radio/<r>/telemetry` about once a second. Callbacks only queue; one loop owns the cores.
+//! - The swarm-level rule across processes: when this bridge grounds a vehicle for a reason
+//!   of its own and lands its other vehicles, it says so on `radio/grounded`
+//!   ([`RadioGrounded`]); a bridge that hears another process say it lands its own
+//!   vehicles (`swarm-land`), so one lab can run one process per Crazyradio.
 //! - Each vehicle has a task that owns its `crazyflie-lib` connection: it connects (and
 //!   reconnects), sends what the core decided, streams `pm.vbat`, and measures the link
 //!   once a second (echo round trip, link statistics, supervisor bits). Three pings in a row
@@ -26,7 +30,9 @@ use crazyflie_lib::subsystems::log::LogPeriod;
 use crazyflie_lib::{Crazyflie, NoTocCache};
 use crazyflie_link::{LinkContext, Packet};
 use skein_bus::zenoh;
-use skein_protocol::{decode, encode, CmdVel, Keys, MocapFrame, OperatorAction, OperatorCmd, RadioTelemetry};
+use skein_protocol::{
+    decode, encode, CmdVel, Keys, MocapFrame, OperatorAction, OperatorCmd, RadioGrounded, RadioTelemetry,
+};
 use tokio::sync::mpsc;
 use zenoh::qos::{CongestionControl, Priority};
 
@@ -48,6 +54,18 @@ const PINGS_LOST_IS_DOWN: u32 = 3;
 const TELEMETRY_PERIOD: Duration = Duration::from_secs(1);
 /// At shutdown, how long to wait for the landings before leaving anyway.
 const SHUTDOWN_LAND_WAIT: Duration = Duration::from_secs(15);
+/// A grounding this process announced goes out again at this many telemetry ticks after
+/// the first, in case a router restart lost it (the others act on the first they hear).
+const GROUNDED_REPEATS: u32 = 3;
+
+/// A random id for this process, so it can tell its own `radio/grounded` from another
+/// bridge's (std's hasher keys are random per process; no RNG crate needed).
+fn process_origin() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    h.finish()
+}
 
 #[derive(Debug, Clone, Copy, Default)]
 struct LinkStats {
@@ -60,6 +78,8 @@ enum Event {
     Cmd(u32, Vec<u8>, Instant),
     Mocap(Vec<u8>, Instant),
     Operator(Vec<u8>),
+    /// Another bridge process grounded a vehicle (`radio/grounded`).
+    Grounded(Vec<u8>),
     Battery {
         radio: usize,
         agent: u32,
@@ -212,7 +232,27 @@ impl BridgeNode {
                 .await
                 .map_err(|e| anyhow!("subscribe to the operator: {e}"))?,
         );
+        let t = tx.clone();
+        subs.push(
+            session
+                .declare_subscriber(keys.radio_grounded())
+                .callback(move |s| {
+                    let _ = t.send(Event::Grounded(s.payload().to_bytes().into_owned()));
+                })
+                .await
+                .map_err(|e| anyhow!("subscribe to the other bridges' groundings: {e}"))?,
+        );
         drop(tx);
+        // Reliable and not dropped under load: one message may land a whole swarm.
+        let grounded_pub = session
+            .declare_publisher(keys.radio_grounded())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
+            .await
+            .map_err(|e| anyhow!("declare grounding publisher: {e}"))?;
+        let origin = process_origin();
+        // What this process announced, and how many repeats are left.
+        let mut announced: Option<(RadioGrounded, u32)> = None;
         let mut telemetry_pubs = Vec::new();
         for r in 0..cores.len() {
             telemetry_pubs.push(
@@ -358,6 +398,30 @@ impl BridgeNode {
                             }
                         }
                     },
+                    Event::Grounded(bytes) => match decode::<RadioGrounded>(&bytes) {
+                        Err(e) => {
+                            drops.malformed += 1;
+                            drops.note("grounding", &e);
+                        }
+                        Ok(g) if g.origin == origin => {}
+                        Ok(g) => {
+                            if cfg.swarm_land && !swarm_landed {
+                                // Another process's vehicle is down: the formation law
+                                // would pull these after it, as with one of our own.
+                                tracing::warn!(
+                                    agent = g.agent,
+                                    reason = %g.reason,
+                                    "another radio bridge grounded a vehicle: landing the swarm"
+                                );
+                                swarm_landed = true;
+                                let t = t_of(Instant::now());
+                                for (r, core) in cores.iter_mut().enumerate() {
+                                    let out = core.land_all_because(t, Reason::SwarmLand);
+                                    send(r, out);
+                                }
+                            }
+                        }
+                    },
                     Event::Battery {
                         radio,
                         agent,
@@ -404,6 +468,14 @@ impl BridgeNode {
                                 let out = core.land_all_because(t, Reason::SwarmLand);
                                 send(r, out);
                             }
+                            // And every other bridge process of the swarm.
+                            let g = RadioGrounded {
+                                origin,
+                                agent,
+                                reason: why.name().to_owned(),
+                            };
+                            let _ = grounded_pub.put(encode(&g)).await;
+                            announced = Some((g, GROUNDED_REPEATS));
                         }
                     }
                     if let Some(since) = leaving {
@@ -413,6 +485,12 @@ impl BridgeNode {
                     }
                 }
                 Wake::Telemetry => {
+                    if let Some((g, left)) = &mut announced {
+                        if *left > 0 {
+                            *left -= 1;
+                            let _ = grounded_pub.put(encode(&*g)).await;
+                        }
+                    }
                     let t = t_of(Instant::now());
                     for (r, core) in cores.iter().enumerate() {
                         let mut vehicles = core.report(t);

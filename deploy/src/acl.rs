@@ -13,7 +13,7 @@
 //! | `sensing` | `P/agent/*/sensing`, `P/sensing/**` | `P/mocap/**`, `P/world/**`, `P/operator` | watch `P/alive/**`, token `P/alive/sensing` | mocap, world, operator (live maneuvers) |
 //! | `operator` (launcher, `skein status/land/estop`) | `P/operator` | `P/world/**`, `P/agent/*/status` | watch `P/alive/**` | world, status |
 //! | `observer` (viewers, recorders) | nothing | `P/**` | watch `P/alive/**`, token `P/alive/observer` | everything |
-//! | `radio` (`skein-crazyflie`, the radio bridge) | `P/radio/**` (telemetry) | `P/agent/*/cmd_vel`, `P/mocap/**`, `P/operator` | – | commands, mocap, operator |
+//! | `radio` (`skein-crazyflie`, the radio bridge) | `P/radio/**` (telemetry, groundings) | `P/agent/*/cmd_vel`, `P/mocap/**`, `P/operator`, `P/radio/grounded` | – | commands, mocap, operator, other bridges' groundings |
 //! | `mocap` (`skein-natnet`, the mocap bridge) | `P/mocap/**` (frames, status) | nothing | – | nothing |
 //! | `ros` (`skein-ros`, the ROS 2 mirror) | `P/operator` (land, e-stop, live maneuvers from ROS) | `P/world/**`, `P/agent/*/cmd_vel`, `P/agent/*/status` | – | world, commands, status |
 //!
@@ -468,17 +468,31 @@ pub fn access_control(keys: &Keys, n: usize, tls: bool) -> Value {
         Role::Radio,
         vec![
             rule("radio-publish", "ingress", &["put"], vec![keys.radio_all()]),
+            // `radio/grounded`, the one radio key a bridge hears: another bridge process
+            // grounded a vehicle, so this one lands its own (the swarm-level rule across
+            // processes). Not `radio/**`: bridges have no business with each other's
+            // telemetry.
             rule(
                 "radio-subscribe",
                 "ingress",
                 &["declare_subscriber"],
-                vec![keys.cmd_vel_all(), k("mocap/**"), keys.operator()],
+                vec![
+                    keys.cmd_vel_all(),
+                    k("mocap/**"),
+                    keys.operator(),
+                    keys.radio_grounded(),
+                ],
             ),
             rule(
                 "radio-receive",
                 "egress",
                 &["put"],
-                vec![keys.cmd_vel_all(), k("mocap/**"), keys.operator()],
+                vec![
+                    keys.cmd_vel_all(),
+                    k("mocap/**"),
+                    keys.operator(),
+                    keys.radio_grounded(),
+                ],
             ),
         ],
     );
@@ -577,7 +591,8 @@ mod tests {
     }
 
     #[test]
-    fn the_radio_bridge_hears_commands_mocap_and_the_operator_and_says_only_telemetry() {
+    fn the_radio_bridge_hears_commands_mocap_the_operator_and_other_bridges_groundings_and_says_only_radio_keys(
+    ) {
         let keys = Keys::new("t").unwrap();
         let acl = access_control(&keys, 2, false);
         let rules = acl["rules"].as_array().unwrap();
@@ -587,7 +602,8 @@ mod tests {
         let hears = json!([
             "skein/v1/t/agent/*/cmd_vel",
             "skein/v1/t/mocap/**",
-            "skein/v1/t/operator"
+            "skein/v1/t/operator",
+            "skein/v1/t/radio/grounded"
         ]);
         assert_eq!(of("radio-subscribe")["key_exprs"], hears);
         assert_eq!(of("radio-receive")["key_exprs"], hears);

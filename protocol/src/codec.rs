@@ -443,6 +443,31 @@ mod tests {
     }
 
     #[test]
+    fn a_grounded_vehicle_round_trips_and_a_huge_reason_is_refused() {
+        let g = crate::RadioGrounded {
+            origin: u64::MAX,
+            agent: 4,
+            reason: "agent-silent".into(),
+        };
+        assert_eq!(decode::<crate::RadioGrounded>(&encode(&g)).unwrap(), g);
+        let long = crate::RadioGrounded {
+            reason: "x".repeat(crate::MAX_REASON + 1),
+            ..g.clone()
+        };
+        assert!(matches!(
+            decode::<crate::RadioGrounded>(&encode(&long)),
+            Err(DecodeError::Invalid(_))
+        ));
+        let bytes = encode(&g);
+        for cut in 0..bytes.len() {
+            assert!(
+                decode::<crate::RadioGrounded>(&bytes[..cut]).is_err(),
+                "cut at {cut}"
+            );
+        }
+    }
+
+    #[test]
     fn round_trip() {
         let s = sensing();
         assert_eq!(decode::<Sensing>(&encode(&s)).unwrap(), s);

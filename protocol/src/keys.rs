@@ -17,6 +17,7 @@
 //! | `skein/v1/<swarm>/alive/sensing` | liveliness token of the sensing service | world | – |
 //! | `skein/v1/<swarm>/mocap/status` | mocap bridge (`skein-natnet`) | tools, tests | counters, JSON |
 //! | `skein/v1/<swarm>/radio/<r>/telemetry` | radio bridge (`skein-crazyflie`), radio `r` | observers, tools | [`RadioTelemetry`](crate::RadioTelemetry) |
+//! | `skein/v1/<swarm>/radio/grounded` | radio bridge that grounded a vehicle on its own | every other radio bridge | [`RadioGrounded`](crate::RadioGrounded) |
 //!
 //! The version is a plain chunk (`v1`), not a verbatim `@v1` chunk, so that `skein/**`
 //! subscriptions and ACL rules match it.
@@ -146,13 +147,18 @@ impl Keys {
 
 // The radio bridge's keys (issue 16).
 impl Keys {
-    /// The radio bridge's telemetry for its radio `radio` (index in its configuration).
+    /// The radio bridge's telemetry for its radio `radio` (its id in the configuration).
     pub fn radio_telemetry(&self, radio: u32) -> String {
         format!("{}/radio/{radio}/telemetry", self.prefix)
     }
-    /// Every radio's telemetry: everything a radio bridge may publish.
+    /// Every radio bridge key: everything a radio bridge may publish.
     pub fn radio_all(&self) -> String {
         format!("{}/radio/**", self.prefix)
+    }
+    /// A radio bridge grounded a vehicle for a reason of its own: every other bridge
+    /// process lands its vehicles too (the swarm-level rule across processes).
+    pub fn radio_grounded(&self) -> String {
+        format!("{}/radio/grounded", self.prefix)
     }
 }
 
@@ -174,6 +180,8 @@ mod tests {
         assert_eq!(k.mocap_frame(), "skein/v1/demo/mocap/frame");
         assert_eq!(k.mocap_status(), "skein/v1/demo/mocap/status");
         assert_eq!(k.agent_id_of(&k.alive_sensing()), None, "not an agent");
+        assert_eq!(k.radio_grounded(), "skein/v1/demo/radio/grounded");
+        assert_eq!(k.radio_telemetry(2), "skein/v1/demo/radio/2/telemetry");
     }
 
     #[test]

@@ -512,7 +512,7 @@ pub struct RadioVehicle {
 /// [`Keys::radio_telemetry`](crate::Keys::radio_telemetry).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RadioTelemetry {
-    /// The radio's index in the bridge's configuration.
+    /// The radio's id in the bridge's configuration (`id`, by default its index there).
     pub radio: u32,
     pub vehicles: Vec<RadioVehicle>,
     /// Mocap frames received, and packed-pose broadcasts sent.
@@ -525,6 +525,28 @@ pub struct RadioTelemetry {
     pub unknown_agent: u64,
     /// Packets the radio refused (link down, dongle gone).
     pub radio_errors: u64,
+}
+
+/// A radio bridge grounded one of its vehicles for a reason of its own (its envelope, its
+/// link, a failed take-off), on [`Keys::radio_grounded`](crate::Keys::radio_grounded):
+/// every other bridge process of the swarm lands its vehicles (`swarm-land`), as the
+/// sender does with its own other radios.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RadioGrounded {
+    /// The sending process's random id: a bridge ignores its own message.
+    pub origin: u64,
+    pub agent: u32,
+    /// Why, as in the telemetry (`agent-silent`, `mocap-lost`, ...).
+    pub reason: String,
+}
+
+impl crate::codec::Validate for RadioGrounded {
+    fn validate(&self) -> Result<(), String> {
+        if self.reason.len() > MAX_REASON {
+            return Err(format!("reason of {} bytes", self.reason.len()));
+        }
+        Ok(())
+    }
 }
 
 /// Most vehicles one radio telemetry message may list, and the longest reason.

@@ -66,6 +66,7 @@ fn one(name: &str, sensing_hz: f64, bridge_hz: f64, secs: f64) -> Row {
             fake_args: skein_tests::strings(&["--freeze", "--toggle", "4:0.02:0.5"]),
             rate_hz: bridge_hz,
             agents: true,
+            split_bridges: false,
         },
     );
     swarm.wait(Duration::from_secs(90), "every vehicle flying", |s| {

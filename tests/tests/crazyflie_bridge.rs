@@ -39,6 +39,7 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
             fake_args: Vec::new(),
             rate_hz: 50.0,
             agents: true,
+            split_bridges: false,
         },
     );
     let all: Vec<u32> = (0..5).collect();
@@ -368,5 +369,83 @@ fn the_pyramid_flies_through_the_real_bridge_and_a_fake_firmware() {
     for v in 0..5 {
         let n = rec.iter().filter(|x| matches!(x, Rec::Rx { port, bytes, t_ns, .. } if *port == swarm.ports[v] && bytes[..] == [0x91, 0x03] && *t_ns > estop_ns)).count();
         assert_eq!(n, 1, "vehicle {v}: one supervisor e-stop");
+    }
+}
+
+/// The swarm-level rule across bridge processes: one `skein-crazyflie` per radio, as a lab
+/// with one process per Crazyradio runs them. Agent 4 (the second process's) dies; that
+/// bridge lands vehicle 4 and, by its own rule, vehicle 3, and says so on `radio/grounded`;
+/// the first process hears it and lands vehicles 0-2 (`swarm-land`). Nothing else in this
+/// rig lands them: without the message they fly on after the grounded pair.
+#[test]
+fn a_vehicle_grounded_by_one_bridge_process_lands_the_other_process_vehicles() {
+    let _g = heavy();
+    let mut swarm = Swarm::start(
+        "cfsplit",
+        Layout {
+            radios: RADIOS.iter().map(|r| r.to_vec()).collect(),
+            scenario: PYRAMID_SCENARIO.into(),
+            fake_args: Vec::new(),
+            rate_hz: 50.0,
+            agents: true,
+            split_bridges: true,
+        },
+    );
+    let all: Vec<u32> = (0..5).collect();
+    swarm.wait(Duration::from_secs(90), "every vehicle flying", |s| {
+        all.iter().all(|&a| s.phase(a) == Some(RadioPhase::Flying))
+    });
+    {
+        // Two processes, each with its own radio id on the bus.
+        let s = swarm.seen.lock().unwrap();
+        assert_eq!(s.telemetry.keys().copied().collect::<Vec<_>>(), vec![0, 1]);
+        assert_eq!(s.telemetry[&0].vehicles.len(), 3);
+        assert_eq!(s.telemetry[&1].vehicles.len(), 2);
+    }
+    let killed_ns = swarm.kill_agent(4);
+    swarm.wait(
+        Duration::from_secs(30),
+        "every vehicle of both bridge processes landed",
+        |s| all.iter().all(|&a| s.phase(a) == Some(RadioPhase::Landed)),
+    );
+    {
+        let s = swarm.seen.lock().unwrap();
+        assert_eq!(s.vehicle(4).unwrap().reason, "agent-silent");
+        for a in 0..4 {
+            let v = s.vehicle(a).unwrap();
+            assert_eq!(v.reason, "swarm-land", "vehicle {a}: {v:?}");
+        }
+    }
+    let log = |k: usize| std::fs::read_to_string(swarm.dir.join(format!("bridge-{k}.log"))).unwrap();
+    assert!(
+        log(1).contains("a vehicle left formation flight"),
+        "the second process grounded vehicle 4 itself:\n{}",
+        log(1)
+    );
+    assert!(
+        log(0).contains("another radio bridge grounded a vehicle"),
+        "the first process heard it:\n{}",
+        log(0)
+    );
+    assert!(
+        !log(1).contains("another radio bridge grounded a vehicle"),
+        "a process ignores its own announcement:\n{}",
+        log(1)
+    );
+    let rec = swarm.stop_fake();
+    for v in 0..5 {
+        let has = |e: &str, after: u64| {
+            rec.iter()
+                .any(|r| matches!(r, Rec::Event { t_ns, vehicle, event } if *vehicle == v && event == e && *t_ns > after))
+        };
+        assert!(
+            has("landed", killed_ns),
+            "vehicle {v} landed after the agent died"
+        );
+        assert!(!has("crash", 0), "vehicle {v} touched the ground while flying");
+        assert!(
+            !has("motor-cut", 0) && !has("level-out", 0),
+            "vehicle {v}: the bridge acted first"
+        );
     }
 }

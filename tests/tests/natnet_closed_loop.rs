@@ -85,6 +85,7 @@ fn fly(name: &str, faults: &str) -> Stream {
             fake_args: strings(&["--natnet", &motive]),
             rate_hz: 50.0,
             agents: true,
+            split_bridges: false,
         },
     );
     swarm.spawn_with_login(

@@ -45,6 +45,7 @@ fn start(name: &str, mocap_hz: f64, fake_args: &[&str], agents: bool) -> Swarm {
             fake_args: strings(fake_args),
             rate_hz: 50.0,
             agents,
+            split_bridges: false,
         },
     )
 }

@@ -176,6 +176,10 @@ pub struct Layout {
     /// Start `skein-sensing` and one `skein-agent` per vehicle (false: the bridge waits
     /// for commands forever; enough for preflight).
     pub agents: bool,
+    /// One `skein-crazyflie` process per radio (`bridge-<r>.toml`, radio id `r`, log
+    /// `bridge-<r>.log`) instead of one for all; `bridge_cfg` still names every radio
+    /// (for `skein preflight`).
+    pub split_bridges: bool,
 }
 
 pub struct Swarm {
@@ -314,7 +318,22 @@ impl Swarm {
             }
         }
         let bridge_cfg = dir.join("bridge.toml");
-        std::fs::write(&bridge_cfg, bridge).unwrap();
+        std::fs::write(&bridge_cfg, &bridge).unwrap();
+        // Split: the same file cut at each radio, the header kept, each radio's id its
+        // place in the whole file (its telemetry key).
+        let mut bridge_files = vec![bridge_cfg.clone()];
+        if layout.split_bridges {
+            let mut parts = bridge.split("[[radio]]\n");
+            let header = parts.next().unwrap().to_owned();
+            bridge_files = parts
+                .enumerate()
+                .map(|(r, radio)| {
+                    let f = dir.join(format!("bridge-{r}.toml"));
+                    std::fs::write(&f, format!("{header}[[radio]]\nid = {r}\n{radio}")).unwrap();
+                    f
+                })
+                .collect();
+        }
 
         let join = |p: &[u16]| p.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
         let (mut args, env) = conn(Role::World);
@@ -369,14 +388,16 @@ impl Swarm {
                 &dir.join(format!("agent-{i}.log")),
             )));
         }
-        let (mut args, env) = conn(Role::Radio);
-        args.extend(strings(&["--config", bridge_cfg.to_str().unwrap()]));
-        others.push(spawn_logged(
-            &bin("skein-crazyflie"),
-            &args,
-            &env,
-            &dir.join("bridge.log"),
-        ));
+        for (k, f) in bridge_files.iter().enumerate() {
+            let (mut args, env) = conn(Role::Radio);
+            args.extend(strings(&["--config", f.to_str().unwrap()]));
+            let log = if layout.split_bridges {
+                format!("bridge-{k}.log")
+            } else {
+                "bridge.log".to_owned()
+            };
+            others.push(spawn_logged(&bin("skein-crazyflie"), &args, &env, &dir.join(log)));
+        }
         Swarm {
             dir,
             ep,
