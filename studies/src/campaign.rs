@@ -502,7 +502,7 @@ pub fn main(a: CampaignArgs) -> anyhow::Result<ExitCode> {
         eprintln!("skein campaign: need 3 <= --min-agents <= --max-agents");
         return Ok(ExitCode::from(2));
     }
-    if !(1.0..=3.0).contains(&a.assemble_scale) || !(a.assemble_rate > 0.0 && a.assemble_rate.is_finite()) {
+    if !((1.0..=3.0).contains(&a.assemble_scale) && a.assemble_rate > 0.0 && a.assemble_rate.is_finite()) {
         eprintln!("skein campaign: --assemble-scale must be in [1, 3] and --assemble-rate positive");
         return Ok(ExitCode::from(2));
     }

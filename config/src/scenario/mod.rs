@@ -418,7 +418,8 @@ converged_threshold=0.05",
     /// Every scenario under `examples/` parses, with the formation it names, so that an
     /// example a document points to (e.g. `pyramid/faults.toml`) cannot rot unseen.
     /// Formation files are TOML too: a file is a scenario if it has a `formation` key and a
-    /// formation if it has `points`; anything else fails here, so that a scenario missing
+    /// formation if it has `points` (a hardware file, with `[[radio]]`, is the CLI's to
+    /// check); anything else fails here, so that a scenario missing
     /// its `formation` key is not skipped silently.
     #[test]
     fn every_example_parses() {
@@ -438,6 +439,10 @@ converged_threshold=0.05",
                 Scenario::load(&p).map(drop)
             } else if table.contains_key("points") {
                 Formation::load(&p).map(drop)
+            } else if table.contains_key("radio") {
+                // A hardware file (`skein up --hardware`): the CLI checks it, against its
+                // scenario (cli/src/hardware.rs, `the_example_hardware_file_*`).
+                continue;
             } else {
                 problems.push(format!("{}: neither a scenario nor a formation", p.display()));
                 continue;
