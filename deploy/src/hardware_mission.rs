@@ -28,10 +28,8 @@ use skein_protocol::{
     decode, encode, Keys, MocapFrame, OperatorAction, OperatorCmd, RadioPhase, RadioTelemetry,
 };
 
-use crate::acl::Role;
 use crate::mission::MissionSpec;
-use crate::runinfo::{self, RunInfo};
-use crate::supervise::{Interrupts, Restarts};
+use crate::supervise::{operator_desk, Interrupts, Restarts};
 use crate::swarm::{Member, Swarm};
 
 /// After the land is sent, how long the vehicles may take to be down before the launcher
@@ -415,26 +413,7 @@ pub async fn supervise_hardware(
     let scenario = &spec.scenario;
     let n = scenario.formation.n();
     let ears = Ears::open(listen, keys, scenario).await?;
-    let operator = session
-        .declare_publisher(keys.operator())
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .priority(zenoh::qos::Priority::InteractiveHigh)
-        .await
-        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
-    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
-    RunInfo {
-        swarm: spec.swarm.clone(),
-        connect: vec![endpoint.to_owned()],
-        operator_config: sdir.join(format!("{}.json5", Role::Operator.user())),
-        observer_config: sdir.join(format!("{}.json5", Role::Observer.user())),
-        agents: n,
-        kind: "local".into(),
-        launcher_pid: Some(std::process::id()),
-    }
-    .write(&spec.run_dir)?;
-    if spec.announce {
-        runinfo::set_current(&spec.run_dir)?;
-    }
+    let operator = operator_desk(spec, keys, endpoint, session, n).await?;
     let put = |action: OperatorAction, seq: u64| {
         let payload = encode(&OperatorCmd { seq, action });
         let op = &operator;

@@ -222,6 +222,39 @@ async fn carry_out(
     Ok(())
 }
 
+/// The launcher's operator side of a local run (simulated or on hardware): the publisher of
+/// operator commands, and the run's `run.json` that lets `skein land`, `skein status` and
+/// the other commands find it (and, with `announce`, make it the current run).
+pub(crate) async fn operator_desk<'a>(
+    spec: &MissionSpec,
+    keys: &Keys,
+    endpoint: &str,
+    session: &'a zenoh::Session,
+    agents: usize,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'a>> {
+    let operator = session
+        .declare_publisher(keys.operator())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::InteractiveHigh)
+        .await
+        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
+    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
+    RunInfo {
+        swarm: spec.swarm.clone(),
+        connect: vec![endpoint.to_owned()],
+        operator_config: sdir.join(format!("{}.json5", Role::Operator.user())),
+        observer_config: sdir.join(format!("{}.json5", Role::Observer.user())),
+        agents,
+        kind: "local".into(),
+        launcher_pid: Some(std::process::id()),
+    }
+    .write(&spec.run_dir)?;
+    if spec.announce {
+        runinfo::set_current(&spec.run_dir)?;
+    }
+    Ok(operator)
+}
+
 /// From start-up to the world's exit: watch, report crashes, restart if asked, carry out
 /// scripted faults, relay Ctrl-C as land / emergency stop.
 pub async fn supervise(
@@ -233,27 +266,7 @@ pub async fn supervise(
 ) -> anyhow::Result<Supervised> {
     let n = swarm.agents();
     let listening = Listening::open(session, keys).await?;
-    let operator = session
-        .declare_publisher(keys.operator())
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .priority(zenoh::qos::Priority::InteractiveHigh)
-        .await
-        .map_err(|e| anyhow!("declare operator publisher: {e}"))?;
-
-    let sdir = std::path::absolute(spec.run_dir.join("secrets"))?;
-    RunInfo {
-        swarm: spec.swarm.clone(),
-        connect: vec![endpoint.to_owned()],
-        operator_config: sdir.join(format!("{}.json5", Role::Operator.user())),
-        observer_config: sdir.join(format!("{}.json5", Role::Observer.user())),
-        agents: n,
-        kind: "local".into(),
-        launcher_pid: Some(std::process::id()),
-    }
-    .write(&spec.run_dir)?;
-    if spec.announce {
-        runinfo::set_current(&spec.run_dir)?;
-    }
+    let operator = operator_desk(spec, keys, endpoint, session, n).await?;
 
     let mut early_exits: Vec<(u32, String)> = Vec::new();
     let mut startup = Startup::default();
