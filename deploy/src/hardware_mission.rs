@@ -491,19 +491,10 @@ pub async fn supervise_hardware(
             // Agents and the router come back with --restart-crashed; a bridge would find
             // its vehicles in the air, so it is not restarted.
             if spec.restart_crashed && matches!(exit.who, Member::Agent(_) | Member::Router) {
-                let k = swarm.restarts.get(&exit.who).copied().unwrap_or(0);
-                if !restarts.crashed(exit.who, k, Instant::now()) {
-                    eprintln!("skein: {} crashed {k} times; leaving it down", exit.who);
-                }
+                restarts.schedule(exit.who, swarm);
             }
         }
-        for who in restarts.due(Instant::now()) {
-            swarm.restart(who).await?;
-            eprintln!(
-                "skein: restarted the {who} (restart {})",
-                swarm.restarts.get(&who).copied().unwrap_or(0)
-            );
-        }
+        restarts.restart_due(swarm).await?;
         let before = mission.phase;
         match mission.step(t, &phases, error) {
             Step::SwarmUp => {

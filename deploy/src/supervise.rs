@@ -178,6 +178,26 @@ impl Restarts {
         true
     }
 
+    /// `who` crashed: schedule its restart, or say that it stays down.
+    pub fn schedule(&mut self, who: Member, swarm: &Swarm) {
+        let k = swarm.restarts.get(&who).copied().unwrap_or(0);
+        if !self.crashed(who, k, Instant::now()) {
+            eprintln!("skein: {who} crashed {k} times; leaving it down");
+        }
+    }
+
+    /// Restart every member whose restart is due now, and say so.
+    pub async fn restart_due(&mut self, swarm: &mut Swarm) -> anyhow::Result<()> {
+        for who in self.due(Instant::now()) {
+            swarm.restart(who).await?;
+            eprintln!(
+                "skein: restarted the {who} (restart {})",
+                swarm.restarts.get(&who).copied().unwrap_or(0)
+            );
+        }
+        Ok(())
+    }
+
     /// The members whose restart is due now (removed from the schedule).
     pub fn due(&mut self, now: Instant) -> Vec<Member> {
         let due = self
@@ -353,19 +373,10 @@ pub async fn supervise(
                 }
             }
             if spec.restart_crashed && !exit.intended && exit.who != Member::World {
-                let k = swarm.restarts.get(&exit.who).copied().unwrap_or(0);
-                if !restarts.crashed(exit.who, k, Instant::now()) {
-                    eprintln!("skein: {} crashed {k} times; leaving it down", exit.who);
-                }
+                restarts.schedule(exit.who, swarm);
             }
         }
-        for who in restarts.due(Instant::now()) {
-            swarm.restart(who).await?;
-            eprintln!(
-                "skein: restarted the {who} (restart {})",
-                swarm.restarts.get(&who).copied().unwrap_or(0)
-            );
-        }
+        restarts.restart_due(swarm).await?;
 
         let h = listening.heard();
         if startup.agents_alive_s.is_none() && h.alive.len() >= n {
